@@ -1,0 +1,285 @@
+"""Read and strictly validate ``scenario.toml``; build the network; resolve path sets.
+
+Every problem raises :class:`~transrl_sumo.errors.ScenarioError` naming the file and, where it
+helps, the TOML key (``od[1].demand[3]: ...``). See README "Scenario format" for the schema.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from transrl_sumo.errors import ScenarioError
+from transrl_sumo.scenario.build import build_network, find_sources
+from transrl_sumo.scenario.model import (
+    Incident,
+    LinkModelParams,
+    ODPair,
+    RoadNetwork,
+    Scenario,
+    Timing,
+)
+from transrl_sumo.scenario.network import read_network
+from transrl_sumo.scenario.paths import first_gap, k_shortest_paths, reachable
+
+SCENARIO_FILE = "scenario.toml"
+
+_TOP_KEYS = {"name", "description", "timing", "reward", "od", "observe", "links", "incident"}
+_TIMING_KEYS = {"interval", "intervals", "clearance"}
+_REWARD_KEYS = {"scale"}
+_OD_KEYS = {"id", "origin", "destination", "demand", "paths", "k", "max_overlap",
+            "controlled", "baseline"}
+_OBSERVE_KEYS = {"links"}
+_LINK_KEYS = {"capacity", "jam_density", "free_flow_speed"}
+_INCIDENT_KEYS = {"id", "link", "start", "end", "lanes_closed", "speed"}
+
+
+class _Reader:
+    """Typed access to one TOML table, raising ScenarioError with the key path on mistakes."""
+
+    def __init__(self, file: Path, table: Any, where: str, allowed: set[str]) -> None:
+        self.file = file
+        self.where = where
+        if not isinstance(table, dict):
+            self.fail(f"{where or 'top level'} must be a table")
+        unknown = sorted(set(table) - allowed)
+        if unknown:
+            prefix = f"{where}: " if where else ""
+            self.fail(f"{prefix}unknown key {unknown[0]!r} (allowed: {', '.join(sorted(allowed))})")
+        self.table: dict[str, Any] = table
+
+    def fail(self, problem: str) -> None:
+        raise ScenarioError(self.file, problem)
+
+    def key(self, name: str) -> str:
+        return f"{self.where}.{name}" if self.where else name
+
+    def has(self, name: str) -> bool:
+        return name in self.table
+
+    def raw(self, name: str, default: Any = ...) -> Any:
+        if name not in self.table:
+            if default is ...:
+                self.fail(f"missing key {self.key(name)!r}")
+            return default
+        return self.table[name]
+
+    def string(self, name: str, default: Any = ...) -> str:
+        value = self.raw(name, default)
+        if not isinstance(value, str) or not value:
+            self.fail(f"{self.key(name)} must be a non-empty string")
+        return value
+
+    def boolean(self, name: str, default: Any = ...) -> bool:
+        value = self.raw(name, default)
+        if not isinstance(value, bool):
+            self.fail(f"{self.key(name)} must be true or false")
+        return value
+
+    def number(self, name: str, default: Any = ..., *, positive: bool = False,
+               nonnegative: bool = False) -> float:
+        value = self.raw(name, default)
+        return _check_number(self, self.key(name), value, positive, nonnegative)
+
+    def integer(self, name: str, default: Any = ..., *, positive: bool = False,
+                nonnegative: bool = False) -> int:
+        value = self.raw(name, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            self.fail(f"{self.key(name)} must be an integer")
+        _check_number(self, self.key(name), value, positive, nonnegative)
+        return value
+
+    def numbers(self, name: str, default: Any = ..., *, nonnegative: bool = False) -> list[float]:
+        value = self.raw(name, default)
+        if not isinstance(value, list) or not value:
+            self.fail(f"{self.key(name)} must be a non-empty list of numbers")
+        return [_check_number(self, f"{self.key(name)}[{i}]", v, False, nonnegative)
+                for i, v in enumerate(value)]
+
+    def strings(self, name: str, default: Any = ...) -> list[str]:
+        value = self.raw(name, default)
+        if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+            self.fail(f"{self.key(name)} must be a list of edge ids (strings)")
+        return value
+
+
+def _check_number(reader: _Reader, key: str, value: Any, positive: bool,
+                  nonnegative: bool) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        reader.fail(f"{key} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        reader.fail(f"{key} must be finite, got {value!r}")
+    if positive and value <= 0:
+        reader.fail(f"{key} must be positive, got {value!r}")
+    if nonnegative and value < 0:
+        reader.fail(f"{key} must not be negative, got {value!r}")
+    return float(value)
+
+
+def load_scenario(directory: Path | str) -> Scenario:
+    """Load the scenario in ``directory`` (building its network on first use).
+
+    Raises:
+        ScenarioError: on any invalid or inconsistent input.
+    """
+    directory = Path(directory)
+    file = directory / SCENARIO_FILE
+    if not directory.is_dir():
+        raise ScenarioError(directory, "not a scenario directory (no such directory)")
+    if not file.is_file():
+        raise ScenarioError(file, "missing scenario.toml")
+    try:
+        data = tomllib.loads(file.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(file, f"invalid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(file, "not UTF-8 text") from None
+
+    top = _Reader(file, data, "", _TOP_KEYS)
+    timing = _read_timing(_Reader(file, top.raw("timing"), "timing", _TIMING_KEYS))
+    reward = _Reader(file, top.raw("reward", {}), "reward", _REWARD_KEYS)
+    reward_scale = reward.number("scale", 1.0, positive=True)
+
+    network = read_network(build_network(find_sources(directory)))
+
+    od_tables = top.raw("od")
+    if not isinstance(od_tables, list) or not od_tables:
+        top.fail("at least one [[od]] table is required")
+    ods = tuple(_read_od(_Reader(file, t, f"od[{i}]", _OD_KEYS), network, timing)
+                for i, t in enumerate(od_tables))
+    ids = [od.id for od in ods]
+    duplicates = sorted({i for i in ids if ids.count(i) > 1})
+    if duplicates:
+        top.fail(f"duplicate od id {duplicates[0]!r}")
+
+    observe = _Reader(file, top.raw("observe", {}), "observe", _OBSERVE_KEYS)
+    observed = tuple(observe.strings("links", []))
+    for i, link in enumerate(observed):
+        if link not in network.edges:
+            observe.fail(f"observe.links[{i}]: unknown edge {link!r}")
+    if len(set(observed)) != len(observed):
+        observe.fail("observe.links lists an edge twice")
+
+    links = top.raw("links", {})
+    if not isinstance(links, dict):
+        top.fail("links must be a table of per-link tables")
+    link_params = {}
+    for link, table in links.items():
+        if link not in network.edges:
+            top.fail(f"links.{link}: unknown edge {link!r}")
+        reader = _Reader(file, table, f"links.{link}", _LINK_KEYS)
+        link_params[link] = LinkModelParams(
+            **{k: reader.number(k, None, positive=True) if reader.has(k) else None
+               for k in sorted(_LINK_KEYS)})
+
+    incident_tables = top.raw("incident", [])
+    if not isinstance(incident_tables, list):
+        top.fail("incident must be an array of tables ([[incident]])")
+    incidents = tuple(
+        _read_incident(_Reader(file, t, f"incident[{i}]", _INCIDENT_KEYS), network, timing)
+        for i, t in enumerate(incident_tables))
+    incident_ids = [inc.id for inc in incidents]
+    if len(set(incident_ids)) != len(incident_ids):
+        top.fail("duplicate incident id")
+
+    return Scenario(
+        name=top.string("name", directory.name),
+        description=top.string("description", directory.name) if top.has("description")
+        else "",
+        directory=directory,
+        timing=timing,
+        reward_scale=reward_scale,
+        network=network,
+        ods=ods,
+        observed_links=observed,
+        link_params=link_params,
+        incidents=incidents,
+    )
+
+
+def _read_timing(reader: _Reader) -> Timing:
+    interval = reader.integer("interval", positive=True)
+    intervals = reader.integer("intervals", positive=True)
+    clearance = reader.integer("clearance", nonnegative=True)
+    return Timing(interval=interval, intervals=intervals, clearance=clearance)
+
+
+def _read_od(reader: _Reader, network: RoadNetwork, timing: Timing) -> ODPair:
+    od_id = reader.string("id")
+    where = f"{reader.where} ({od_id})"
+    origin = reader.string("origin")
+    destination = reader.string("destination")
+    for role, edge in (("origin", origin), ("destination", destination)):
+        if edge not in network.edges:
+            reader.fail(f"{where}: {role} edge {edge!r} is not in the network")
+    if not reachable(network, origin, destination):
+        reader.fail(f"{where}: destination {destination!r} cannot be reached from {origin!r}")
+
+    demand = reader.numbers("demand", nonnegative=True)
+    if len(demand) != timing.intervals:
+        reader.fail(f"{where}: demand has {len(demand)} values but timing.intervals is "
+                    f"{timing.intervals} (one mean demand in veh/h per interval)")
+
+    if reader.has("paths") == reader.has("k"):
+        reader.fail(f"{where}: give exactly one of 'paths' (edge lists) or 'k' (k shortest)")
+    if reader.has("paths"):
+        raw_paths = reader.raw("paths")
+        if not isinstance(raw_paths, list) or not raw_paths:
+            reader.fail(f"{where}: paths must be a non-empty list of edge lists")
+        paths = []
+        for i, raw in enumerate(raw_paths):
+            if not isinstance(raw, list) or not raw or not all(isinstance(e, str) for e in raw):
+                reader.fail(f"{where}: paths[{i}] must be a non-empty list of edge ids")
+            path = tuple(raw)
+            problem = first_gap(network, path)
+            if problem is None and (path[0] != origin or path[-1] != destination):
+                problem = f"must start at {origin!r} and end at {destination!r}"
+            if problem is not None:
+                reader.fail(f"{where}: paths[{i}]: {problem}")
+            if path in paths:
+                reader.fail(f"{where}: paths[{i}] repeats an earlier path")
+            paths.append(path)
+        if reader.has("max_overlap"):
+            reader.fail(f"{where}: max_overlap only applies with k")
+    else:
+        k = reader.integer("k", positive=True)
+        max_overlap = reader.number("max_overlap", 0.9, positive=True)
+        if max_overlap > 1:
+            reader.fail(f"{where}: max_overlap must be in (0, 1]")
+        paths = list(k_shortest_paths(network, origin, destination, k, max_overlap))
+
+    controlled = reader.boolean("controlled", True)
+    if reader.has("baseline"):
+        baseline = reader.numbers("baseline", nonnegative=True)
+        if len(baseline) != len(paths):
+            reader.fail(f"{where}: baseline has {len(baseline)} ratios for {len(paths)} paths")
+        if abs(sum(baseline) - 1.0) > 1e-6:
+            reader.fail(f"{where}: baseline ratios must sum to 1, got {sum(baseline):g}")
+    else:
+        baseline = [1.0] + [0.0] * (len(paths) - 1)
+    return ODPair(id=od_id, origin=origin, destination=destination, demand=tuple(demand),
+                  paths=tuple(paths), controlled=controlled, baseline=tuple(baseline))
+
+
+def _read_incident(reader: _Reader, network: RoadNetwork, timing: Timing) -> Incident:
+    incident_id = reader.string("id")
+    where = f"{reader.where} ({incident_id})"
+    link = reader.string("link")
+    if link not in network.edges:
+        reader.fail(f"{where}: unknown edge {link!r}")
+    start = reader.number("start", nonnegative=True)
+    end = reader.number("end", positive=True)
+    if end <= start:
+        reader.fail(f"{where}: end ({end:g} s) must be after start ({start:g} s)")
+    if start >= timing.cutoff:
+        reader.fail(f"{where}: starts after the episode cut-off ({timing.cutoff} s)")
+    lanes_closed = reader.integer("lanes_closed", 0, nonnegative=True)
+    lanes = network.edges[link].lanes
+    if lanes_closed >= lanes:
+        reader.fail(f"{where}: lanes_closed must be less than the {lanes} lane(s) of {link!r} "
+                    "(a full closure would trap vehicles)")
+    speed = reader.number("speed", network.edges[link].speed, positive=True)
+    return Incident(id=incident_id, link=link, start=start, end=end,
+                    lanes_closed=lanes_closed, speed=speed)

@@ -1,0 +1,174 @@
+"""Frozen data model of a scenario: network, timing, OD pairs, paths, observation, incidents.
+
+Units: seconds (s), metres (m), metres per second (m/s), vehicles per hour (veh/h),
+vehicles per kilometre (veh/km). Everything here is immutable and independent of SUMO's
+runtime: a :class:`Scenario` can be shared by the SUMO environment, the CTM and the DTA solvers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+
+@dataclass(frozen=True)
+class Edge:
+    """A directed link of the built SUMO network.
+
+    Attributes:
+        id: SUMO edge id.
+        from_node, to_node: junction ids.
+        length: m.
+        speed: speed limit, m/s (the fastest lane's).
+        lanes: number of lanes.
+        successors: ids of edges reachable through a connection at the downstream junction.
+    """
+
+    id: str
+    from_node: str
+    to_node: str
+    length: float
+    speed: float
+    lanes: int
+    successors: tuple[str, ...]
+
+    @property
+    def free_flow_time(self) -> float:
+        """Free-flow traversal time, s."""
+        return self.length / self.speed
+
+
+@dataclass(frozen=True)
+class RoadNetwork:
+    """The directed edge graph of a built ``.net.xml`` (internal edges excluded)."""
+
+    net_file: Path
+    edges: Mapping[str, Edge]
+
+    def path_length(self, path: tuple[str, ...]) -> float:
+        """Total length of a path, m."""
+        return sum(self.edges[e].length for e in path)
+
+    def path_free_flow_time(self, path: tuple[str, ...]) -> float:
+        """Free-flow travel time of a path, s."""
+        return sum(self.edges[e].free_flow_time for e in path)
+
+
+@dataclass(frozen=True)
+class ODPair:
+    """An origin-destination pair with its mean demand profile and path set.
+
+    Attributes:
+        id: name used in tables and policy specifications.
+        origin: edge where vehicles depart.
+        destination: edge where vehicles arrive.
+        demand: mean demand per demand interval, veh/h.
+        paths: path set; each path is a tuple of edge ids from origin to destination.
+        controlled: whether path ratios of this OD are chosen by the policy.
+        baseline: fixed path ratios used when the OD is not controlled (sum 1).
+    """
+
+    id: str
+    origin: str
+    destination: str
+    demand: tuple[float, ...]
+    paths: tuple[tuple[str, ...], ...]
+    controlled: bool
+    baseline: tuple[float, ...]
+
+    @property
+    def n_paths(self) -> int:
+        return len(self.paths)
+
+
+@dataclass(frozen=True)
+class LinkModelParams:
+    """Optional per-link parameters for the physics model (CTM); None = use defaults.
+
+    Attributes:
+        capacity: veh/h/lane.
+        jam_density: veh/km/lane.
+        free_flow_speed: m/s.
+    """
+
+    capacity: float | None = None
+    jam_density: float | None = None
+    free_flow_speed: float | None = None
+
+
+@dataclass(frozen=True)
+class Incident:
+    """A temporary lane closure and speed drop, applied in SUMO only.
+
+    Attributes:
+        id: name (used by ``--incident``).
+        link: edge id.
+        start, end: s, simulation time window [start, end).
+        lanes_closed: number of lanes closed, counted from the rightmost lane (index 0).
+        speed: speed limit on the link during the incident, m/s.
+    """
+
+    id: str
+    link: str
+    start: float
+    end: float
+    lanes_closed: int
+    speed: float
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Episode timing.
+
+    Attributes:
+        interval: control (and demand) interval length, s.
+        intervals: number of demand intervals.
+        clearance: longest simulated time after the last demand interval, s.
+    """
+
+    interval: int
+    intervals: int
+    clearance: int
+
+    @property
+    def horizon(self) -> int:
+        """End of the demand period, s."""
+        return self.interval * self.intervals
+
+    @property
+    def cutoff(self) -> int:
+        """Hard end of an episode, s: vehicles still travelling are counted up to it."""
+        return self.horizon + self.clearance
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything the truth simulation and the physics model need to know about a case study."""
+
+    name: str
+    description: str
+    directory: Path
+    timing: Timing
+    reward_scale: float
+    network: RoadNetwork
+    ods: tuple[ODPair, ...]
+    observed_links: tuple[str, ...]
+    link_params: Mapping[str, LinkModelParams] = field(default_factory=dict)
+    incidents: tuple[Incident, ...] = ()
+
+    @property
+    def controlled_ods(self) -> tuple[ODPair, ...]:
+        return tuple(od for od in self.ods if od.controlled)
+
+    def od(self, od_id: str) -> ODPair:
+        for od in self.ods:
+            if od.id == od_id:
+                return od
+        raise KeyError(od_id)
+
+    def incident(self, incident_id: str) -> Incident:
+        for incident in self.incidents:
+            if incident.id == incident_id:
+                return incident
+        raise KeyError(incident_id)

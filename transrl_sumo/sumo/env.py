@@ -1,0 +1,226 @@
+"""Gymnasium environment: route guidance for the controlled ODs, SUMO as the true system.
+
+One step = one control interval. Before simulating interval t the action sets the path ratios
+of every controlled OD for the vehicles *departing* in t (uncontrolled ODs keep their baseline
+ratios); vehicles are split by largest remainder and inserted with their route
+(:mod:`transrl_sumo.actions`). The last step also runs the clearance period, until every
+vehicle arrived or the cut-off (``horizon + clearance``) is reached; ``terminated`` is then True.
+
+Observation (Box, float32, shape ``1 + 2 L`` for L observed links), all clipped to [0, 2]:
+    ``[t / intervals, f_1/(lanes_1 * 1800 veh/h), ..., f_L/(...), v_1/vmax_1, ..., v_L/vmax_L]``
+with f the flow (veh/h) and v the mean speed (m/s) measured by E1 loops on every lane of each
+observed link over the last interval (see :meth:`SumoSession.detector_readings`).
+
+Action (Box [0, 1], float32): concatenated stick-breaking fractions of the controlled ODs
+(:class:`transrl_sumo.actions.ActionMap`). Values outside [0, 1] are clipped; NaN/inf raise.
+
+Reward: ``"arrivals"`` (default, the paper's ``(F_t - Fbar_t)/N``, :mod:`.reward`) or
+``"neg-ttt"``: ``-TTT_t / (N * interval)``, TTT_t the veh·s accrued during the step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+
+from transrl_sumo.actions import ActionMap, interleave, largest_remainder
+from transrl_sumo.demand import DemandRealisation, departure_times, realise_demand
+from transrl_sumo.errors import UsageError
+from transrl_sumo.scenario.model import Scenario
+from transrl_sumo.scenario.registry import resolve_scenario
+from transrl_sumo.sumo.options import SumoOptions
+from transrl_sumo.sumo.reward import RewardBaseline
+from transrl_sumo.sumo.session import SumoSession
+
+#: Flow normalisation, veh/h per lane (about a lane's capacity in SUMO's default car model).
+FLOW_SCALE_PER_LANE = 1800.0
+OBSERVATION_HIGH = 2.0
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Environment settings (one source of truth for defaults).
+
+    Attributes:
+        beta: demand coefficient of variation (SD = beta * mean).
+        reward: ``"arrivals"`` (paper) or ``"neg-ttt"``.
+        incidents: ids of the scenario's incidents to apply (none by default).
+        sumo: how SUMO runs (teleports, passthrough options, GUI).
+    """
+
+    beta: float = 0.1
+    reward: Literal["arrivals", "neg-ttt"] = "arrivals"
+    incidents: tuple[str, ...] = ()
+    sumo: SumoOptions = SumoOptions()
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.beta) or self.beta < 0:
+            raise UsageError(f"beta must be >= 0, got {self.beta}")
+        if self.reward not in ("arrivals", "neg-ttt"):
+            raise UsageError(f"reward must be 'arrivals' or 'neg-ttt', got {self.reward!r}")
+
+
+class RoutingEnv(gym.Env):
+    """System-optimal routing on a scenario, simulated by SUMO (see module docstring)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, scenario: Scenario | str, config: EnvConfig | None = None,
+                 **config_kwargs: Any) -> None:
+        super().__init__()
+        self.scenario = scenario if isinstance(scenario, Scenario) else resolve_scenario(scenario)
+        if config is not None and config_kwargs:
+            raise TypeError("pass either config or keyword settings, not both")
+        self.config = config or EnvConfig(**config_kwargs)
+        self.action_map = ActionMap(self.scenario.controlled_ods)
+        if self.action_map.size == 0:
+            raise UsageError(f"scenario {self.scenario.name!r} has no controlled OD with more "
+                             "than one path: there is nothing to decide")
+        try:
+            self._incidents = tuple(self.scenario.incident(i) for i in self.config.incidents)
+        except KeyError as exc:
+            known = ", ".join(i.id for i in self.scenario.incidents) or "none"
+            raise UsageError(f"unknown incident {exc.args[0]!r} (scenario has: {known})") from None
+        n_obs = 1 + 2 * len(self.scenario.observed_links)
+        self.observation_space = gym.spaces.Box(0.0, OBSERVATION_HIGH, (n_obs,), np.float32)
+        self.action_space = gym.spaces.Box(0.0, 1.0, (self.action_map.size,), np.float32)
+        self.reward_baseline = RewardBaseline(self.scenario.timing.intervals)
+        self.session = SumoSession(self.scenario, self.config.sumo)
+        links = [self.scenario.network.edges[e] for e in self.scenario.observed_links]
+        self._flow_scale = np.array([e.lanes * FLOW_SCALE_PER_LANE for e in links], dtype=float)
+        self._speed_scale = np.array([e.speed for e in links], dtype=float)
+        self._interval = 0
+        self._demand: DemandRealisation | None = None
+        self._arrivals = np.zeros(self.scenario.timing.intervals)
+        self._ttt_per_interval = np.zeros(self.scenario.timing.intervals)
+        self._ratios: list[dict[str, list[float]]] = []
+        self.episode_seed: int | None = None
+
+    # -- gymnasium API ---------------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode. Its seed is ``seed`` if given, else drawn from ``self.np_random``.
+
+        The episode seed fixes both the demand draw and SUMO's ``--seed``.
+        ``options={"demand": "mean"}`` runs the deterministic mean demand instead.
+        """
+        super().reset(seed=seed)
+        self.episode_seed = int(seed) if seed is not None else int(
+            self.np_random.integers(0, 2**31 - 1))
+        mean = bool(options and options.get("demand") == "mean")
+        self._demand = realise_demand(self.scenario, self.config.beta,
+                                      None if mean else self.episode_seed)
+        self.session.start(self.episode_seed, self._incidents)
+        self._interval = 0
+        self._arrivals = np.zeros(self.scenario.timing.intervals)
+        self._ttt_per_interval = np.zeros(self.scenario.timing.intervals)
+        self._ratios = []
+        info = self._info()
+        info["demand_rates"] = self._demand.rates.copy()
+        info["demand_counts"] = self._demand.counts.copy()
+        return self._observation(initial=True), info
+
+    def step(self, action):
+        if self._demand is None or not self.session.is_running:
+            raise RuntimeError("call reset() before step()")
+        timing = self.scenario.timing
+        if self._interval >= timing.intervals:
+            raise RuntimeError("episode is over: call reset()")
+        try:
+            controlled = self.action_map.to_ratios(action)
+        except ValueError as exc:
+            raise ValueError(f"invalid action: {exc}") from None
+        k = self._interval
+        ratios = self._insert_interval(k, controlled)
+        ledger = self.session.ledger
+        arrived_before, ttt_before = ledger.arrived, ledger.ttt
+        last = k == timing.intervals - 1
+        self.session.advance((k + 1) * timing.interval)
+        observation = self._observation()
+        if last:
+            self.session.advance(timing.cutoff, stop_when_done=True)
+        self._arrivals[k] = ledger.arrived - arrived_before
+        self._ttt_per_interval[k] = ledger.ttt - ttt_before
+        reward = self._reward(k)
+        self._ratios.append(ratios)
+        self._interval += 1
+        info = self._info()
+        info["applied_ratios"] = ratios
+        info["interval_demand"] = {od.id: int(self._demand.counts[i, k])
+                                   for i, od in enumerate(self.scenario.ods)}
+        if last:
+            info.update(self._final_info())
+            self.reward_baseline.update(self._arrivals)
+            self.session.close()
+        return observation, reward, last, False, info
+
+    def close(self) -> None:
+        self.session.close()
+
+    # -- helpers ---------------------------------------------------------------------------------
+
+    def _insert_interval(self, k: int, controlled: list[np.ndarray]) -> dict[str, list[float]]:
+        """Insert every OD's vehicles departing in interval k; return the ratios applied."""
+        assert self._demand is not None
+        interval = self.scenario.timing.interval
+        by_od = dict(zip((od.id for od in self.action_map.ods), controlled, strict=True))
+        applied = {}
+        for i, od in enumerate(self.scenario.ods):
+            ratios = by_od.get(od.id, np.asarray(od.baseline, dtype=float))
+            n = int(self._demand.counts[i, k])
+            order = interleave(largest_remainder(n, ratios))
+            self.session.add_vehicles(od.id, order, departure_times(n, k * interval, interval),
+                                      tag=str(k))
+            applied[od.id] = [float(r) for r in ratios]
+        return applied
+
+    def _observation(self, initial: bool = False) -> np.ndarray:
+        t = self._interval / self.scenario.timing.intervals
+        if initial:
+            flows = np.zeros(len(self._flow_scale))
+            speeds = np.ones(len(self._speed_scale))
+        else:
+            flow, speed = self.session.detector_readings()
+            flows, speeds = flow / self._flow_scale, speed / self._speed_scale
+            t = (self._interval + 1) / self.scenario.timing.intervals
+        obs = np.concatenate(([t], flows, speeds))
+        return np.clip(obs, 0.0, OBSERVATION_HIGH).astype(np.float32)
+
+    def _reward(self, k: int) -> float:
+        scale = self.scenario.reward_scale
+        if self.config.reward == "neg-ttt":
+            return float(-self._ttt_per_interval[k] / (scale * self.scenario.timing.interval))
+        return float((self._arrivals[k] - self.reward_baseline.means[k]) / scale)
+
+    def _info(self) -> dict[str, Any]:
+        ledger = self.session.ledger
+        now = self.session.now
+        return {
+            "episode_seed": self.episode_seed,
+            "interval": self._interval,
+            "time": now,
+            "ttt": ledger.ttt,
+            "arrived": ledger.arrived,
+            "departed": ledger.departed,
+            "pending": ledger.pending(now),
+            "teleports": ledger.teleports,
+        }
+
+    def _final_info(self) -> dict[str, Any]:
+        assert self._demand is not None
+        ledger = self.session.ledger
+        now = self.session.now
+        return {
+            "vehicles": ledger.scheduled,
+            "pending_at_end": ledger.pending(now),
+            "in_system_at_end": ledger.in_system(now),
+            "end_time": now,
+            "cutoff_reached": ledger.in_system(now) > 0,
+            "arrivals_per_interval": self._arrivals.copy(),
+            "ttt_per_interval": self._ttt_per_interval.copy(),
+            "demand_counts": self._demand.counts.copy(),
+            "ratios_per_interval": list(self._ratios),
+        }

@@ -1,0 +1,68 @@
+"""SUMO command-line options: project defaults, expert passthrough, and what may not be overridden."""
+
+from __future__ import annotations
+
+import shlex
+from dataclasses import dataclass
+
+from transrl_sumo.errors import UsageError
+
+#: Options the session sets itself; passing them again would make SUMO fail or break the
+#: accounting (TTT assumes 1 s steps starting at 0), so they are refused in ``extra_args``.
+RESERVED_OPTIONS = frozenset({
+    "-n", "--net-file", "-a", "--additional-files", "-r", "--route-files", "--seed",
+    "-b", "--begin", "-e", "--end", "--step-length", "--random", "-c", "--configuration-file",
+})
+
+
+@dataclass(frozen=True)
+class SumoOptions:
+    """How SUMO is run.
+
+    Attributes:
+        time_to_teleport: s a vehicle may stand before SUMO teleports it; -1 (default) disables
+            teleports, which would otherwise remove queued vehicles and understate TTT. Episodes
+            are always bounded by the scenario's cut-off, so a gridlock cannot run forever.
+        extra_args: expert passthrough appended to the command, e.g.
+            ``("--statistic-output", "stats.xml")`` or ``("--mesosim", "true")``. An option given
+            here replaces the project's default of the same name.
+        gui: run ``sumo-gui`` through TraCI instead of libsumo (needs a display).
+    """
+
+    time_to_teleport: int = -1
+    extra_args: tuple[str, ...] = ()
+    gui: bool = False
+
+    def __post_init__(self) -> None:
+        for token in self.extra_args:
+            name = token.split("=", 1)[0]
+            if name in RESERVED_OPTIONS:
+                raise UsageError(f"SUMO option {name} is set by transrl-sumo and cannot be passed "
+                                 "through (use the corresponding transrl-sumo option)")
+
+    @classmethod
+    def from_string(cls, args: str, **kwargs: object) -> SumoOptions:
+        """Build options from a shell-style string such as ``"--mesosim true"``."""
+        try:
+            tokens = tuple(shlex.split(args))
+        except ValueError as exc:
+            raise UsageError(f"cannot parse --sumo-args {args!r}: {exc}") from None
+        return cls(extra_args=tokens, **kwargs)  # type: ignore[arg-type]
+
+    def defaults(self) -> dict[str, str]:
+        """Project defaults as option -> value (before ``extra_args`` overrides)."""
+        return {
+            "--time-to-teleport": str(self.time_to_teleport),
+            "--no-step-log": "true",
+            "--no-warnings": "true",
+            "--duration-log.disable": "true",
+        }
+
+    def command_tail(self) -> list[str]:
+        """Defaults not overridden by ``extra_args``, followed by ``extra_args``."""
+        given = {t.split("=", 1)[0] for t in self.extra_args if t.startswith("-")}
+        tail: list[str] = []
+        for option, value in self.defaults().items():
+            if option not in given:
+                tail += [option, value]
+        return tail + list(self.extra_args)
