@@ -39,7 +39,7 @@ def ratios_to_sticks(ratios: np.ndarray) -> np.ndarray:
     if not np.isfinite(total) or total <= 0:
         raise ValueError(f"path ratios must be finite, >= 0 and not all 0, got {ratios}")
     ratios = ratios / total
-    remaining = 1.0 - np.concatenate(([0.0], np.cumsum(ratios[:-2])))
+    remaining = (1.0 - np.concatenate(([0.0], np.cumsum(ratios))))[: len(ratios) - 1]
     sticks = np.full(len(ratios) - 1, DEGENERATE_STICK)
     alive = remaining > 1e-12
     sticks[alive] = np.clip(ratios[:-1][alive] / remaining[alive], 0.0, 1.0)

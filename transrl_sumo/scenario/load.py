@@ -214,6 +214,8 @@ def _read_od(reader: _Reader, network: RoadNetwork, timing: Timing) -> ODPair:
     for role, edge in (("origin", origin), ("destination", destination)):
         if edge not in network.edges:
             reader.fail(f"{where}: {role} edge {edge!r} is not in the network")
+    if origin == destination:
+        reader.fail(f"{where}: origin and destination are the same edge {origin!r}")
     if not reachable(network, origin, destination):
         reader.fail(f"{where}: destination {destination!r} cannot be reached from {origin!r}")
 

@@ -65,4 +65,9 @@ class SumoOptions:
         for option, value in self.defaults().items():
             if option not in given:
                 tail += [option, value]
+        if "--statistic-output" in given and not given & {"--tripinfo-output",
+                                                          "--duration-log.statistics"}:
+            # SUMO fills vehicleTripStatistics only when trip statistics are collected; a
+            # discarded tripinfo output enables that without printing them on stdout.
+            tail += ["--tripinfo-output", "NUL"]
         return tail + list(self.extra_args)

@@ -1,0 +1,46 @@
+"""Shared fixtures: the five-edge ``tiny`` scenario (tests/data/tiny) and variants of it."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+TINY = Path(__file__).parent / "data" / "tiny"
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _isolated_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Build networks into a per-run cache, never the user's."""
+    import os
+
+    os.environ["TRANSRL_SUMO_CACHE"] = str(tmp_path_factory.mktemp("cache"))
+
+
+def tiny_toml(**replace: str) -> str:
+    """The tiny scenario.toml with whole lines replaced: ``key_line_start -> new line``."""
+    text = (TINY / "scenario.toml").read_text()
+    lines = text.splitlines()
+    for prefix, new in replace.items():
+        prefix = prefix.replace("__", ".")
+        hits = [i for i, line in enumerate(lines) if line.startswith(prefix)]
+        assert len(hits) == 1, f"{prefix!r} matches {len(hits)} lines"
+        lines[hits[0]] = new
+    return "\n".join(lines) + "\n"
+
+
+@pytest.fixture
+def make_scenario(tmp_path: Path):
+    """Write a scenario directory with the tiny network and the given scenario.toml text."""
+    counter = iter(range(1000))
+
+    def make(toml_text: str | None = None, name: str | None = None) -> Path:
+        directory = tmp_path / (name or f"scenario{next(counter)}")
+        directory.mkdir()
+        for source in TINY.glob("*.xml"):
+            shutil.copy(source, directory / source.name)
+        (directory / "scenario.toml").write_text(toml_text or tiny_toml())
+        return directory
+
+    return make

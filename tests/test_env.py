@@ -1,0 +1,210 @@
+"""The SUMO routing environment: exact TTT, determinism, incidents, observations, checkers."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from tests.conftest import TINY, tiny_toml
+from tests.sumo_stats import trip_arrivals, trip_statistics
+from transrl_sumo.demand import departure_times
+from transrl_sumo.errors import SimulationError, UsageError
+from transrl_sumo.evaluation.runner import run_episode
+from transrl_sumo.policies import make_policy
+from transrl_sumo.scenario import load_scenario
+from transrl_sumo.sumo import EnvConfig, RoutingEnv, SumoOptions, SumoSession
+
+#: Far above what one lane of 'a' and insertion on 'in' can carry: a long insertion backlog.
+OVERLOAD = "demand = [5000.0, 5000.0, 5000.0, 1000.0]"
+
+
+def _run(env: RoutingEnv, ratio: float, seed: int, **reset_options):
+    obs, info = env.reset(seed=seed, **reset_options)
+    done, infos, rewards = False, [], []
+    while not done:
+        obs, reward, done, _, info = env.step(np.array([ratio], dtype=np.float32))
+        infos.append(info)
+        rewards.append(reward)
+    return infos, rewards
+
+
+@pytest.fixture
+def tiny_env():
+    env = RoutingEnv(load_scenario(TINY), EnvConfig(beta=0.1))
+    yield env
+    env.close()
+
+
+def test_ttt_equals_sumo_statistics_with_insertion_backlog(make_scenario, tmp_path) -> None:
+    scenario = load_scenario(make_scenario(tiny_toml(demand=OVERLOAD)))
+    stats_file = tmp_path / "stats.xml"
+    options = SumoOptions(extra_args=("--statistic-output", str(stats_file)))
+    env = RoutingEnv(scenario, EnvConfig(beta=0.1, sumo=options))
+    infos, _ = _run(env, 1.0, seed=5)  # everything on the one-lane route 'a'
+    env.close()
+    final = infos[-1]
+    stats = trip_statistics(stats_file)
+    assert final["arrived"] == final["vehicles"] == stats["count"]
+    assert stats["totalDepartDelay"] > 0.5 * stats["totalTravelTime"]  # backlog matters here
+    assert final["ttt"] == pytest.approx(stats["totalTravelTime"] + stats["totalDepartDelay"],
+                                         abs=1e-6)
+    # the per-interval split of TTT adds up
+    assert final["ttt_per_interval"].sum() == pytest.approx(final["ttt"])
+
+
+def test_ttt_counts_unfinished_vehicles_to_the_cutoff(make_scenario, tmp_path) -> None:
+    toml = tiny_toml(demand=OVERLOAD, clearance="clearance = 20")
+    scenario = load_scenario(make_scenario(toml))
+    trips = tmp_path / "trips.xml"
+    env = RoutingEnv(scenario, EnvConfig(beta=0.0, sumo=SumoOptions(
+        extra_args=("--tripinfo-output", str(trips)))))
+    infos, _ = _run(env, 1.0, seed=1)
+    env.close()
+    final = infos[-1]
+    cutoff = scenario.timing.cutoff
+    assert final["end_time"] == cutoff and final["cutoff_reached"]
+    assert final["pending_at_end"] > 0 and final["in_system_at_end"] > final["pending_at_end"]
+    # hand accounting: schedule from the departure rule, arrivals from SUMO's tripinfo
+    arrivals = trip_arrivals(trips)
+    expected = 0.0
+    for k, n in enumerate(final["demand_counts"][0]):
+        for i, sched in enumerate(departure_times(int(n), k * 60, 60)):
+            vehicle = f"main.{k}.{i}"
+            expected += (arrivals[vehicle][1] if vehicle in arrivals else cutoff) - sched
+    assert len(arrivals) == final["arrived"]
+    assert final["ttt"] == pytest.approx(expected)
+
+
+def test_same_seed_identical_different_seed_differs(tiny_env) -> None:
+    a, _ = _run(tiny_env, 0.6, seed=11)
+    b, _ = _run(tiny_env, 0.6, seed=11)
+    c, _ = _run(tiny_env, 0.6, seed=12)
+    assert a[-1]["ttt"] == b[-1]["ttt"]
+    np.testing.assert_array_equal(a[-1]["arrivals_per_interval"], b[-1]["arrivals_per_interval"])
+    assert c[-1]["ttt"] != a[-1]["ttt"]
+
+
+def test_ratios_are_applied_by_largest_remainder(tiny_env, tmp_path) -> None:
+    infos, _ = _run(tiny_env, 0.3, seed=2)
+    for k, info in enumerate(infos):
+        assert info["applied_ratios"]["main"] == pytest.approx([0.3, 0.7])
+        n = info["interval_demand"]["main"]
+        assert n == infos[-1]["demand_counts"][0, k]
+
+
+def test_route_split_matches_ratios_in_sumo(make_scenario, tmp_path) -> None:
+    scenario = load_scenario(make_scenario())
+    trips = tmp_path / "trips.xml"
+    options = SumoOptions(extra_args=("--tripinfo-output", str(trips),
+                                      "--device.tripinfo.probability", "1"))
+    env = RoutingEnv(scenario, EnvConfig(beta=0.0, sumo=options))
+    infos, _ = _run(env, 0.25, seed=0, options={"demand": "mean"})
+    env.close()
+    import xml.etree.ElementTree as ET
+
+    # mean demand: 10, 30, 30, 5 vehicles; 25 % on path 0 by largest remainder: 3, 8, 8, 1
+    on_a = {t.get("id") for t in ET.parse(trips).getroot().iter("tripinfo")
+            if float(t.get("routeLength")) < 1100}
+    per_interval = [sum(1 for v in on_a if v.split(".")[1] == str(k)) for k in range(4)]
+    assert per_interval == [3, 8, 8, 1]
+
+
+def test_incident_increases_ttt(make_scenario) -> None:
+    scenario = load_scenario(make_scenario())
+    plain = RoutingEnv(scenario, EnvConfig(beta=0.0))
+    base, _ = _run(plain, 0.0, seed=4)  # everyone over b1, where the incident happens
+    plain.close()
+    crashed = RoutingEnv(scenario, EnvConfig(beta=0.0, incidents=("crash",)))
+    hit, _ = _run(crashed, 0.0, seed=4)
+    crashed.close()
+    # b1 at 3 m/s instead of 12 m/s for 170 s: at least tens of seconds per affected vehicle
+    assert hit[-1]["ttt"] > base[-1]["ttt"] + 1000
+    with pytest.raises(UsageError, match="unknown incident 'nope'"):
+        RoutingEnv(scenario, EnvConfig(incidents=("nope",)))
+
+
+def test_observation_flows_and_speeds(tiny_env) -> None:
+    obs, _ = tiny_env.reset(seed=0, options={"demand": "mean"})
+    np.testing.assert_array_equal(obs, [0, 0, 0, 1, 1])  # t, flows (a, b1), speeds (a, b1)
+    assert tiny_env.observation_space.contains(obs)
+    obs, *_ = tiny_env.step(np.array([1.0]))  # 10 vehicles, all via a, in the first 60 s
+    assert obs[0] == pytest.approx(0.25)
+    # flows are counts * 60 / interval(1 min) / (lanes * 1800): some of the 10 passed a's loop
+    passed_a = obs[1] * 1800 / 60
+    assert passed_a == pytest.approx(round(passed_a)) and 1 <= round(passed_a) <= 10
+    assert obs[2] == 0  # nobody routed over b1
+    assert obs[4] == pytest.approx(1.0)  # ... so b1 is empty: free-flow speed
+    assert 0.5 < obs[3] <= 1.3  # a's mean speed relative to its limit
+    tiny_env.close()
+
+
+def test_rewards_arrivals_baseline_and_neg_ttt(make_scenario) -> None:
+    scenario = load_scenario(make_scenario())
+    env = RoutingEnv(scenario, EnvConfig(beta=0.0))
+    infos, rewards = _run(env, 0.5, seed=3)
+    arrivals = infos[-1]["arrivals_per_interval"]
+    np.testing.assert_allclose(rewards, arrivals / scenario.reward_scale)  # Fbar = 0 at first
+    assert arrivals.sum() == infos[-1]["vehicles"]
+    _, rewards2 = _run(env, 0.5, seed=3)  # identical episode: F_t == Fbar_t
+    np.testing.assert_allclose(rewards2, 0.0, atol=1e-12)
+    state = env.reward_baseline.state_dict()
+    assert state["episodes"] == 2
+    env.close()
+    neg = RoutingEnv(scenario, EnvConfig(beta=0.0, reward="neg-ttt"))
+    infos, rewards = _run(neg, 0.5, seed=3)
+    neg.reward_baseline.load_state_dict(state)
+    neg.close()
+    assert sum(rewards) == pytest.approx(-infos[-1]["ttt"] / (scenario.reward_scale * 60))
+
+
+def test_invalid_actions(tiny_env) -> None:
+    tiny_env.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        tiny_env.step(np.array([np.nan]))
+    obs, *_ = tiny_env.step(np.array([7.0]))  # clipped to 1: all on path 0
+    assert tiny_env.observation_space.contains(obs)
+    tiny_env.close()
+    with pytest.raises(RuntimeError, match="reset"):
+        tiny_env.step(np.array([0.5]))
+
+
+def test_one_simulation_per_process(tiny_env) -> None:
+    tiny_env.reset(seed=0)
+    other = SumoSession(tiny_env.scenario)
+    with pytest.raises(SimulationError, match="one per process"):
+        other.start(seed=0)
+    tiny_env.close()
+    other.start(seed=0)  # fine once the first one is closed
+    other.close()
+
+
+def test_reserved_sumo_options_are_refused() -> None:
+    with pytest.raises(UsageError, match="--seed is set by transrl-sumo"):
+        SumoOptions.from_string("--seed 3")
+    assert SumoOptions.from_string("--time-to-teleport 100").command_tail()[:2] == [
+        "--no-step-log", "true"]
+
+
+def test_passes_gymnasium_and_sb3_checkers() -> None:
+    from gymnasium.utils.env_checker import check_env as gym_check
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    env = gym.make("transrl_sumo/Routing-v0", scenario=str(TINY))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # non-symmetric [0, 1] action box is deliberate
+        gym_check(env.unwrapped, skip_render_check=True)
+        sb3_check(env.unwrapped, warn=False)
+    env.close()
+
+
+def test_runner_with_named_policies(tiny_env) -> None:
+    scenario = tiny_env.scenario
+    result = run_episode(tiny_env, make_policy("shortest", scenario), seed=1)
+    split = run_episode(tiny_env, make_policy("constant:0.5,0.5", scenario), seed=1)
+    assert result.policy == "shortest" and result.arrived == result.vehicles
+    assert result.ttt != split.ttt
+    with pytest.raises(UsageError):
+        make_policy("constant:0.9,0.3", scenario)

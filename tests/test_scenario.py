@@ -1,0 +1,114 @@
+"""scenario.toml loading: the bundled format, strict validation, path sets and the build cache."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import TINY, tiny_toml
+from transrl_sumo.errors import ScenarioError, UsageError
+from transrl_sumo.scenario import load_scenario, resolve_scenario, scenario_directory
+from transrl_sumo.scenario.build import find_sources, sources_hash
+from transrl_sumo.scenario.paths import k_shortest_paths
+
+
+def test_tiny_loads_with_network_attributes() -> None:
+    s = load_scenario(TINY)
+    assert s.timing.horizon == 240 and s.timing.cutoff == 840
+    assert s.network.edges["a"].lanes == 1 and s.network.edges["b1"].speed == 12.0
+    assert s.network.edges["in"].successors == ("a", "b1")
+    assert s.ods[0].paths[1] == ("in", "b1", "b2", "out")
+    assert s.ods[0].baseline == (1.0, 0.0) and s.ods[0].controlled
+    assert s.link_params["a"].capacity == 1800.0 and s.link_params["a"].jam_density is None
+    assert s.incidents[0].lanes_closed == 1 and s.incidents[0].speed == 3.0
+
+
+def test_k_shortest_paths_are_ordered_by_free_flow_time(make_scenario) -> None:
+    directory = make_scenario(tiny_toml(paths="k = 5"))
+    s = load_scenario(directory)
+    assert s.ods[0].paths == (("in", "a", "out"), ("in", "b1", "b2", "out"))
+    times = [s.network.path_free_flow_time(p) for p in s.ods[0].paths]
+    assert times == sorted(times)
+    # overlap filter: path 2 shares 'in' and 'out' with path 1, 45 % of its length
+    second = s.ods[0].paths[1]
+    share = (s.network.edges["in"].length + s.network.edges["out"].length) / \
+        s.network.path_length(second)
+    assert 0.4 < share < 0.5
+    assert len(k_shortest_paths(s.network, "in", "out", 5, max_overlap=0.5)) == 2
+    assert len(k_shortest_paths(s.network, "in", "out", 5, max_overlap=0.4)) == 1
+
+
+@pytest.mark.parametrize(("replace", "message"), [
+    ({"interval =": "interval = 0"}, "timing.interval must be positive"),
+    ({"intervals": "intervals = 2.5"}, "timing.intervals must be an integer"),
+    ({"scale": "scale = -1.0"}, "reward.scale must be positive"),
+    ({"demand": "demand = [600.0, -1.0, 1800.0, 300.0]"}, "od[0].demand[1] must not be negative"),
+    ({"demand": "demand = [600.0, nan, 1800.0, 300.0]"}, "od[0].demand[1] must be finite"),
+    ({"demand": "demand = [600.0, inf, 1800.0, 300.0]"}, "od[0].demand[1] must be finite"),
+    ({"demand": "demand = [600.0, 1800.0]"}, "demand has 2 values but timing.intervals is 4"),
+    ({"origin": 'origin = "nowhere"'}, "origin edge 'nowhere' is not in the network"),
+    ({"origin": 'origin = "out"', "destination": 'destination = "in"'},
+     "destination 'in' cannot be reached from 'out'"),
+    ({"destination": 'destination = "in"'}, "origin and destination are the same edge"),
+    ({"paths": 'paths = [["in", "b2", "out"]]'}, "paths[0]: edge 'in' is not connected to 'b2'"),
+    ({"paths": 'paths = [["in", "zz", "out"]]'}, "paths[0]: unknown edge 'zz'"),
+    ({"paths": 'paths = [["in", "a"]]'}, "must start at 'in' and end at 'out'"),
+    ({"paths": 'paths = [["in", "a", "out"], ["in", "a", "out"]]'}, "repeats an earlier path"),
+    ({"links = ": 'links = ["a", "ghost"]'}, "observe.links[1]: unknown edge 'ghost'"),
+    ({"[links__a]": "[links.ghost]"}, "links.ghost: unknown edge 'ghost'"),
+    ({"capacity": "capacity = 0.0"}, "links.a.capacity must be positive"),
+    ({"lanes_closed": "lanes_closed = 2"}, "lanes_closed must be less than the 2 lane(s)"),
+    ({"end = ": "end = 10"}, "end (10 s) must be after start (30 s)"),
+    ({"name": 'nmae = "typo"'}, "unknown key 'nmae'"),
+    ({"clearance": "clearance = 600\nwarmup = 3"}, "timing: unknown key 'warmup'"),
+    ({"paths": 'paths = [["in", "a", "out"]]\nk = 2'}, "exactly one of 'paths'"),
+])
+def test_invalid_scenarios_name_file_and_problem(make_scenario, replace, message) -> None:
+    directory = make_scenario(tiny_toml(**replace))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(directory)
+    text = str(info.value)
+    assert text.startswith(str(directory / "scenario.toml")), text
+    assert message in text, text
+    assert "\n" not in text
+
+
+def test_toml_syntax_error_and_missing_file(make_scenario, tmp_path: Path) -> None:
+    directory = make_scenario("[timing\ninterval = 1\n")
+    with pytest.raises(ScenarioError, match="invalid TOML"):
+        load_scenario(directory)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(ScenarioError, match="missing scenario.toml"):
+        load_scenario(empty)
+
+
+def test_netconvert_error_is_one_line(make_scenario) -> None:
+    directory = make_scenario()
+    edges = directory / "tiny.edg.xml"
+    edges.write_text(edges.read_text().replace('to="n2"', 'to="n9"', 1))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(directory)
+    assert "netconvert failed" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_build_is_cached_by_source_content(make_scenario) -> None:
+    first = load_scenario(make_scenario())
+    stamp = os.stat(first.network.net_file).st_mtime_ns
+    second = load_scenario(make_scenario())  # same content, other directory
+    assert second.network.net_file == first.network.net_file
+    assert os.stat(second.network.net_file).st_mtime_ns == stamp
+    changed = make_scenario()
+    edges = changed / "tiny.edg.xml"
+    edges.write_text(edges.read_text().replace('speed="12"', 'speed="13"'))
+    assert sources_hash(find_sources(changed)) != sources_hash(find_sources(TINY))
+    assert load_scenario(changed).network.net_file != first.network.net_file
+
+
+def test_resolve_bundled_name_or_path() -> None:
+    assert scenario_directory(TINY) == TINY
+    assert scenario_directory("two-route").name == "two-route"
+    with pytest.raises(UsageError, match="unknown network 'nope'"):
+        resolve_scenario("nope")

@@ -1,0 +1,1 @@
+"""Running policies on the true system and summarising the outcome."""

@@ -1,0 +1,94 @@
+"""Run routing policies for whole episodes on the SUMO environment."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from transrl_sumo.policies.base import RoutingPolicy
+from transrl_sumo.sumo.env import RoutingEnv
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """Outcome of one episode.
+
+    Attributes:
+        policy: policy name.
+        episode: index within the run (0, 1, ...).
+        seed: episode seed (demand and SUMO).
+        ttt: total travel time, veh·s (scheduled departure to arrival or cut-off).
+        vehicles: vehicles scheduled.
+        arrived: vehicles arrived by the end.
+        pending_at_end: vehicles never inserted by the cut-off.
+        in_system_at_end: vehicles not arrived at the end (pending included).
+        teleports: SUMO teleports.
+        end_time: simulated seconds.
+        wall_seconds: wall-clock time of the episode, s.
+    """
+
+    policy: str
+    episode: int
+    seed: int
+    ttt: float
+    vehicles: int
+    arrived: int
+    pending_at_end: int
+    in_system_at_end: int
+    teleports: int
+    end_time: int
+    wall_seconds: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def run_episode(env: RoutingEnv, policy: RoutingPolicy, seed: int, episode: int = 0,
+                mean_demand: bool = False) -> EpisodeResult:
+    """Run one episode of ``policy`` with episode seed ``seed``."""
+    started = time.perf_counter()
+    options = {"demand": "mean"} if mean_demand else None
+    observation, info = env.reset(seed=seed, options=options)
+    policy.reset(env.scenario, info)
+    done = False
+    interval = 0
+    while not done:
+        action = env.action_map.to_action(policy.ratios(interval, observation))
+        observation, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        interval += 1
+    return EpisodeResult(
+        policy=policy.name, episode=episode, seed=seed, ttt=float(info["ttt"]),
+        vehicles=int(info["vehicles"]), arrived=int(info["arrived"]),
+        pending_at_end=int(info["pending_at_end"]),
+        in_system_at_end=int(info["in_system_at_end"]), teleports=int(info["teleports"]),
+        end_time=int(info["end_time"]), wall_seconds=time.perf_counter() - started)
+
+
+def run_episodes(env: RoutingEnv, policy: RoutingPolicy, seeds: list[int],
+                 on_episode: Callable[[EpisodeResult], None] | None = None,
+                 ) -> Iterator[EpisodeResult]:
+    """Run one episode per seed, yielding each result as it finishes."""
+    for index, seed in enumerate(seeds):
+        result = run_episode(env, policy, seed, index)
+        if on_episode is not None:
+            on_episode(result)
+        yield result
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Mean and sample standard deviation of TTT over episodes (veh·s)."""
+
+    episodes: int
+    mean_ttt: float
+    sd_ttt: float
+
+
+def summarise(results: list[EpisodeResult]) -> Summary:
+    ttt = np.array([r.ttt for r in results], dtype=float)
+    sd = float(ttt.std(ddof=1)) if len(ttt) > 1 else 0.0
+    return Summary(episodes=len(ttt), mean_ttt=float(ttt.mean()), sd_ttt=sd)
