@@ -65,7 +65,8 @@ def sources_hash(sources: NetworkSources) -> str:
     """SHA-256 over the netconvert options and the content of every source file."""
     digest = hashlib.sha256()
     digest.update("\0".join(NETCONVERT_OPTIONS).encode())
-    for kind, path in (("nod", sources.nodes), ("edg", sources.edges), ("con", sources.connections)):
+    parts = (("nod", sources.nodes), ("edg", sources.edges), ("con", sources.connections))
+    for kind, path in parts:
         digest.update(kind.encode())
         digest.update(path.read_bytes() if path is not None else b"-")
     return digest.hexdigest()[:24]

@@ -7,9 +7,9 @@ runtime: a :class:`Scenario` can be shared by the SUMO environment, the CTM and 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
 
 
 @dataclass(frozen=True)

@@ -52,7 +52,7 @@ def k_shortest_paths(
         graph.add_node(edge.id)
         for succ in edge.successors:
             graph.add_edge(edge.id, succ, weight=network.edges[succ].free_flow_time)
-    if origin not in graph or destination not in graph or not nx.has_path(graph, origin, destination):
+    if not (origin in graph and destination in graph and nx.has_path(graph, origin, destination)):
         return ()
     chosen: list[tuple[str, ...]] = []
     candidates = nx.shortest_simple_paths(graph, origin, destination, weight="weight")

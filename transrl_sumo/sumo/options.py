@@ -1,4 +1,4 @@
-"""SUMO command-line options: project defaults, expert passthrough, and what may not be overridden."""
+"""SUMO command-line options: project defaults, expert passthrough, reserved options."""
 
 from __future__ import annotations
 

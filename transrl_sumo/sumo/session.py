@@ -87,6 +87,8 @@ class SumoSession:
         self.ledger = TripLedger(cutoff=scenario.timing.cutoff)
         self._events: list[tuple[int, Incident, bool]] = []
         self._original_speed: dict[str, float] = {}
+        #: (vehicle id, route id, scheduled departure s) of every vehicle added this episode
+        self.vehicles: list[tuple[str, str, int]] = []
 
     # -- lifecycle -----------------------------------------------------------------------------
 
@@ -123,6 +125,7 @@ class SumoSession:
         self._sim = sim
         self.now = 0
         self.ledger = TripLedger(cutoff=self.scenario.timing.cutoff)
+        self.vehicles = []
         for od in self.scenario.ods:
             for p, path in enumerate(od.paths):
                 sim.route.add(route_id(od.id, p), list(path))
@@ -191,8 +194,10 @@ class SumoSession:
             raise ValueError("departures must lie between now and the cut-off")
         add = sim.vehicle.add
         for i, (p, t) in enumerate(zip(path_indices.tolist(), departs.tolist(), strict=True)):
-            add(f"{od_id}.{tag}.{i}", route_id(od_id, p), typeID=VEHICLE_TYPE, depart=str(t),
-                departLane="best", departSpeed="max")
+            vehicle, route = f"{od_id}.{tag}.{i}", route_id(od_id, p)
+            add(vehicle, route, typeID=VEHICLE_TYPE, depart=str(t), departLane="best",
+                departSpeed="max")
+            self.vehicles.append((vehicle, route, t))
         self.ledger.schedule(np.asarray(departs, dtype=np.int64))
 
     def advance(self, until: int, stop_when_done: bool = False) -> None:
@@ -267,6 +272,25 @@ class SumoSession:
                 empty = sim.edge.getLastStepVehicleNumber(link) == 0
                 speeds.append(edge.speed if empty else 0.0)
         return np.array(flows, dtype=float), np.array(speeds, dtype=float)
+
+    def write_route_file(self, path: Path) -> None:
+        """Write this episode's vehicles and routes as a SUMO route file (sorted by departure),
+        so the raw ``sumo`` binary can replay exactly the same demand (benchmarks, debugging)."""
+        lines = ["<routes>"]
+        for od in self.scenario.ods:
+            for p, edges in enumerate(od.paths):
+                lines.append(f"  <route id={quoteattr(route_id(od.id, p))} "
+                             f"edges={quoteattr(' '.join(edges))}/>")
+        for vehicle, route, depart in sorted(self.vehicles, key=lambda v: (v[2], v[0])):
+            lines.append(f"  <vehicle id={quoteattr(vehicle)} route={quoteattr(route)} "
+                         f"depart=\"{depart}\" departLane=\"best\" departSpeed=\"max\"/>")
+        lines.append("</routes>")
+        Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+    @property
+    def detector_file(self) -> Path | None:
+        """The additional file defining the E1 loops of the observed links."""
+        return self._detector_file
 
     def vehicles_in_network(self) -> int:
         """Vehicles currently driving (inserted and not arrived)."""
