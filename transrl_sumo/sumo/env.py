@@ -163,18 +163,29 @@ class RoutingEnv(gym.Env):
     # -- helpers ---------------------------------------------------------------------------------
 
     def _insert_interval(self, k: int, controlled: list[np.ndarray]) -> dict[str, list[float]]:
-        """Insert every OD's vehicles departing in interval k; return the ratios applied."""
+        """Insert every OD's vehicles departing in interval k; return the ratios applied.
+
+        Vehicles are handed to SUMO in order of departure (ties: scenario OD order), the order
+        a route file would have, so a replay with the ``sumo`` binary draws the same random
+        vehicle parameters and reproduces the episode.
+        """
         assert self._demand is not None
         interval = self.scenario.timing.interval
         by_od = dict(zip((od.id for od in self.action_map.ods), controlled, strict=True))
-        applied = {}
+        applied, batches = {}, []
         for i, od in enumerate(self.scenario.ods):
             ratios = by_od.get(od.id, np.asarray(od.baseline, dtype=float))
             n = int(self._demand.counts[i, k])
-            order = interleave(largest_remainder(n, ratios))
-            self.session.add_vehicles(od.id, order, departure_times(n, k * interval, interval),
-                                      tag=str(k))
+            paths = interleave(largest_remainder(n, ratios))
+            departs = departure_times(n, k * interval, interval)
+            batches += [(int(t), i, j, int(p)) for j, (t, p) in enumerate(zip(departs, paths))]
             applied[od.id] = [float(r) for r in ratios]
+        batches.sort()
+        self.session.add_vehicles(
+            [self.scenario.ods[i].id for _, i, _, _ in batches],
+            np.array([p for *_, p in batches], dtype=np.int64),
+            np.array([t for t, *_ in batches], dtype=np.int64),
+            [f"{k}.{j}" for _, _, j, _ in batches])
         return applied
 
     def _observation(self, initial: bool = False) -> np.ndarray:

@@ -181,20 +181,22 @@ class SumoSession:
 
     # -- control -------------------------------------------------------------------------------
 
-    def add_vehicles(self, od_id: str, path_indices: np.ndarray, departs: np.ndarray,
-                     tag: str) -> None:
-        """Insert vehicles of one OD: vehicle i takes path ``path_indices[i]`` at ``departs[i]``.
+    def add_vehicles(self, od_ids: list[str], path_indices: np.ndarray, departs: np.ndarray,
+                     tags: list[str]) -> None:
+        """Insert vehicles in the given order: vehicle i of OD ``od_ids[i]`` takes path
+        ``path_indices[i]`` at ``departs[i]`` (s) and is named ``{od_ids[i]}.{tags[i]}``.
 
         Vehicles enter on the best lane at the highest safe speed (``departLane="best"``,
-        ``departSpeed="max"``); ids are ``{od_id}.{tag}.{i}``.
+        ``departSpeed="max"``).
         """
         sim = self._require()
         cutoff = self.scenario.timing.cutoff
         if len(departs) and (departs.min() < self.now or departs.max() >= cutoff):
             raise ValueError("departures must lie between now and the cut-off")
         add = sim.vehicle.add
-        for i, (p, t) in enumerate(zip(path_indices.tolist(), departs.tolist(), strict=True)):
-            vehicle, route = f"{od_id}.{tag}.{i}", route_id(od_id, p)
+        rows = zip(od_ids, path_indices.tolist(), departs.tolist(), tags, strict=True)
+        for od_id, p, t, tag in rows:
+            vehicle, route = f"{od_id}.{tag}", route_id(od_id, p)
             add(vehicle, route, typeID=VEHICLE_TYPE, depart=str(t), departLane="best",
                 departSpeed="max")
             self.vehicles.append((vehicle, route, t))
@@ -281,7 +283,7 @@ class SumoSession:
             for p, edges in enumerate(od.paths):
                 lines.append(f"  <route id={quoteattr(route_id(od.id, p))} "
                              f"edges={quoteattr(' '.join(edges))}/>")
-        for vehicle, route, depart in sorted(self.vehicles, key=lambda v: (v[2], v[0])):
+        for vehicle, route, depart in sorted(self.vehicles, key=lambda v: v[2]):  # stable
             lines.append(f"  <vehicle id={quoteattr(vehicle)} route={quoteattr(route)} "
                          f"depart=\"{depart}\" departLane=\"best\" departSpeed=\"max\"/>")
         lines.append("</routes>")

@@ -1,0 +1,6 @@
+"""Path-based cell transmission model: the approximate physics model M~ (no SUMO, no RL)."""
+
+from transrl_sumo.ctm.loading import CTMResult, load
+from transrl_sumo.ctm.network import CTMConfig, CTMNetwork, build_ctm
+
+__all__ = ["CTMConfig", "CTMNetwork", "CTMResult", "build_ctm", "load"]

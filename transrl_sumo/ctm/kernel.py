@@ -1,0 +1,165 @@
+"""The compiled time loop of the path-based (multi-commodity) CTM.
+
+State ``n[c, p]``: vehicles of path p in cell c (origin queues are cells too). Each step:
+
+1. departures of the step join their origin queue;
+2. sending ``S_c`` and receiving ``R_c`` of every cell from its total occupancy;
+3. within-link boundaries: ``y = min(S_up, R_down)``; every node: the general node model
+   (:func:`~transrl_sumo.ctm.node_model.general_node_flows`) with turning fractions given by the
+   path composition of each incoming cell and priorities equal to incoming capacities;
+4. each boundary flow is split over paths by their occupancy share of the upstream cell, which
+   keeps the paths' order (FIFO) at diverges;
+5. all flows are applied at once (explicit scheme) and cumulative counts are recorded.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from transrl_sumo.ctm.node_model import EPS, general_node_flows
+
+
+@njit(cache=True)
+def run_ctm(departures, path_queue, cell_send, cell_recv, cell_capacity, cell_storage,
+            internal_up, internal_down, node_in_ptr, node_in, node_out_ptr, node_out, turn_out,
+            link_first_cell, link_last_cell, incident_first, incident_last, incident_start,
+            incident_end, incident_factor, n_steps):
+    """Simulate ``n_steps`` steps (or fewer, once the network is empty after the last departure).
+
+    Args:
+        departures: (steps_with_demand, P) vehicles departing per step and path.
+        n_steps: hard limit on steps (the cut-off).
+
+    Returns:
+        entered: (n_steps + 1, L+O) cumulative vehicles entered per link / queue.
+        exited: (n_steps + 1, L+O) cumulative vehicles left per link / queue.
+        arrived: (n_steps + 1, P) cumulative arrivals per path.
+        steps: number of steps actually simulated.
+    """
+    n_cells = cell_send.shape[0]
+    n_paths = departures.shape[1]
+    n_links = link_first_cell.shape[0]
+    n_nodes = node_in_ptr.shape[0] - 1
+    n = np.zeros((n_cells, n_paths))
+    inflow = np.zeros((n_cells, n_paths))
+    outflow = np.zeros((n_cells, n_paths))
+    total = np.zeros(n_cells)
+    sending = np.zeros(n_cells)
+    receiving = np.zeros(n_cells)
+    capacity = cell_capacity.copy()
+    entered = np.zeros((n_steps + 1, n_links))
+    exited = np.zeros((n_steps + 1, n_links))
+    arrived = np.zeros((n_steps + 1, n_paths))
+    last_departure = departures.shape[0]
+    # cell -> link (or queue) it starts / ends, for the cumulative counts
+    starts_link = np.full(n_cells, -1)
+    ends_link = np.full(n_cells, -1)
+    for l in range(n_links):
+        starts_link[link_first_cell[l]] = l
+        ends_link[link_last_cell[l]] = l
+    step = 0
+    for step in range(n_steps):
+        entered[step + 1] = entered[step]
+        exited[step + 1] = exited[step]
+        arrived[step + 1] = arrived[step]
+        # incidents change capacities of their cells during their window
+        for e in range(incident_first.shape[0]):
+            factor = incident_factor[e] if incident_start[e] <= step < incident_end[e] else 1.0
+            for c in range(incident_first[e], incident_last[e] + 1):
+                capacity[c] = cell_capacity[c] * factor
+        # 1. departures join the origin queues
+        if step < last_departure:
+            for p in range(n_paths):
+                d = departures[step, p]
+                if d > 0.0:
+                    q = path_queue[p]
+                    n[q, p] += d
+                    entered[step + 1, ends_link[q]] += d
+        # 2. sending and receiving
+        occupied = 0.0
+        for c in range(n_cells):
+            s = 0.0
+            for p in range(n_paths):
+                s += n[c, p]
+            total[c] = s
+            occupied += s
+            sending[c] = min(cell_send[c] * s, capacity[c])
+            receiving[c] = min(capacity[c], cell_recv[c] * (cell_storage[c] - s))
+            if receiving[c] < 0.0:
+                receiving[c] = 0.0
+        if step >= last_departure and occupied < 1e-9:
+            break
+        inflow[:, :] = 0.0
+        outflow[:, :] = 0.0
+        # 3a. within-link boundaries (1x1)
+        for m in range(internal_up.shape[0]):
+            u = internal_up[m]
+            y = min(sending[u], receiving[internal_down[m]])
+            if y > EPS:
+                share = y / total[u]
+                for p in range(n_paths):
+                    f = n[u, p] * share
+                    outflow[u, p] += f
+                    inflow[internal_down[m], p] += f
+        # 3b. nodes
+        for k in range(n_nodes):
+            i0, i1 = node_in_ptr[k], node_in_ptr[k + 1]
+            j0, j1 = node_out_ptr[k], node_out_ptr[k + 1]
+            n_in, n_out = i1 - i0, j1 - j0
+            node_sending = np.zeros(n_in)
+            turning = np.zeros((n_in, n_out))
+            priority = np.empty(n_in)
+            node_receiving = np.empty(n_out)
+            for jj in range(n_out):
+                cj = node_out[j0 + jj]
+                node_receiving[jj] = np.inf if cj < 0 else receiving[cj]
+            any_demand = False
+            for ii in range(n_in):
+                ci = node_in[i0 + ii]
+                priority[ii] = max(cell_capacity[ci], EPS)
+                if total[ci] > EPS and sending[ci] > EPS:
+                    node_sending[ii] = sending[ci]
+                    any_demand = True
+                    for p in range(n_paths):
+                        if n[ci, p] > 0.0:
+                            turning[ii, turn_out[k, p]] += n[ci, p] / total[ci]
+            if not any_demand:
+                continue
+            if n_in == 1 and n_out == 1:
+                flows = np.empty((1, 1))
+                flows[0, 0] = min(node_sending[0], node_receiving[0])
+            else:
+                flows = general_node_flows(node_sending, turning, priority, node_receiving)
+            # 4. split every turning flow over the paths making that turn (occupancy shares)
+            for ii in range(n_in):
+                ci = node_in[i0 + ii]
+                if node_sending[ii] <= 0.0:
+                    continue
+                for p in range(n_paths):
+                    if n[ci, p] <= 0.0:
+                        continue
+                    jj = turn_out[k, p]
+                    f = flows[ii, jj] * n[ci, p] / (turning[ii, jj] * total[ci])
+                    outflow[ci, p] += f
+                    cj = node_out[j0 + jj]
+                    if cj < 0:
+                        arrived[step + 1, p] += f
+                    else:
+                        inflow[cj, p] += f
+        # 5. apply and count
+        for c in range(n_cells):
+            in_c = 0.0
+            out_c = 0.0
+            for p in range(n_paths):
+                value = n[c, p] + inflow[c, p] - outflow[c, p]
+                n[c, p] = value if value > 0.0 else 0.0
+                in_c += inflow[c, p]
+                out_c += outflow[c, p]
+            if starts_link[c] >= 0:
+                entered[step + 1, starts_link[c]] += in_c
+            if ends_link[c] >= 0:
+                exited[step + 1, ends_link[c]] += out_c
+    else:
+        step = n_steps
+    return entered, exited, arrived, step

@@ -1,0 +1,82 @@
+"""Network loading on the CTM: demand and path ratios in, cumulative counts and TTT out."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from transrl_sumo.ctm.kernel import run_ctm
+from transrl_sumo.ctm.network import CTMNetwork
+
+
+@dataclass(frozen=True)
+class CTMResult:
+    """Outcome of one loading (times in s, counts in veh).
+
+    Attributes:
+        times: (T+1,) grid 0, dt, 2 dt, ... up to the last simulated step.
+        entered, exited: (T+1, L+O) cumulative counts per road link, then per origin queue.
+        departed: (T+1,) cumulative departures (all paths).
+        arrived: (T+1, P) cumulative arrivals per path.
+        ttt: total travel time, veh·s, origin queues included, vehicles still in the network
+            at the cut-off counted up to it.
+    """
+
+    times: np.ndarray
+    entered: np.ndarray
+    exited: np.ndarray
+    departed: np.ndarray
+    arrived: np.ndarray
+    ttt: float
+
+    @property
+    def in_system_at_end(self) -> float:
+        return float(self.departed[-1] - self.arrived[-1].sum())
+
+
+def departures_per_step(network: CTMNetwork, vehicles: np.ndarray,
+                        ratios: list[np.ndarray]) -> np.ndarray:
+    """Vehicles departing per CTM step and path, spreading each interval's vehicles uniformly.
+
+    Args:
+        vehicles: (n_ods, intervals) vehicles per OD and demand interval.
+        ratios: per OD, (intervals, n_paths) path ratios.
+    """
+    timing = network.scenario.timing
+    dt = network.config.dt
+    steps = int(np.ceil(timing.horizon / dt))
+    knots = np.arange(timing.intervals + 1) * timing.interval
+    grid = np.minimum(np.arange(steps + 1) * dt, timing.horizon)
+    out = np.zeros((steps, network.n_paths))
+    for g in range(network.n_paths):
+        od, p = network.path_od[g], network.path_index[g]
+        per_interval = np.asarray(vehicles[od], dtype=float) * np.asarray(ratios[od])[:, p]
+        cumulative = np.concatenate(([0.0], np.cumsum(per_interval)))
+        out[:, g] = np.diff(np.interp(grid, knots, cumulative))
+    return out
+
+
+def load(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndarray]) -> CTMResult:
+    """Run the CTM from time 0 to the scenario's cut-off (stopping early once empty)."""
+    dt = network.config.dt
+    departures = departures_per_step(network, vehicles, ratios)
+    n_steps = int(np.ceil(network.scenario.timing.cutoff / dt))
+    entered, exited, arrived, steps = run_ctm(
+        departures, network.path_queue, network.cell_send, network.cell_recv,
+        network.cell_capacity, network.cell_storage, network.internal_up,
+        network.internal_down, network.node_in_ptr, network.node_in, network.node_out_ptr,
+        network.node_out, network.turn_out, network.link_first_cell, network.link_last_cell,
+        network.incident_first, network.incident_last, network.incident_start,
+        network.incident_end, network.incident_factor, n_steps)
+    rows = steps + 1
+    entered, exited, arrived = entered[:rows], exited[:rows], arrived[:rows]
+    departed = np.concatenate(([0.0], np.cumsum(departures.sum(axis=1))))
+    if len(departed) < rows:
+        departed = np.concatenate((departed, np.full(rows - len(departed), departed[-1])))
+    departed = departed[:rows]
+    in_system = departed - arrived.sum(axis=1)
+    # departures and arrivals are uniform within a step: the trapezoid rule is exact
+    ttt = float(dt * (in_system[:-1] + in_system[1:]).sum() / 2.0)
+    return CTMResult(times=np.arange(rows) * dt, entered=entered, exited=exited,
+                     departed=departed, arrived=arrived, ttt=ttt)

@@ -1,0 +1,86 @@
+"""First-order node models (flows across a junction in one time step).
+
+:func:`general_node_flows` is the generic supply-constrained, invariant node model of Tampère,
+Corthout, Cattrysse & Immers (2011), "A generic class of first order node models for dynamic
+macroscopic simulation of traffic flows", Transp. Res. B 45(1). With priorities equal to the
+incoming capacities it reduces exactly to the special cases used elsewhere:
+
+* 1x1: ``q = min(S, R)``;
+* FIFO diverge: ``q = min(S, min_j R_j / beta_j)``, ``q_j = beta_j q``;
+* merge with capacity-proportional priorities (the median formula of Daganzo 1995 / Ni-Leonard
+  2005): ``q_i = mid(S_i, R - sum_{k != i} S_k, p_i R)`` for two inflows.
+
+FIFO holds per incoming link (all its turning flows are reduced by the same factor), and the
+result is invariant: raising the demand of a supply-constrained inflow changes no flow.
+
+The functions are compiled with numba and are called inside the loading loop; they are also
+plain callables for tests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: Flows and capacities below this many vehicles are treated as zero.
+EPS = 1e-12
+
+
+@njit(cache=True)
+def general_node_flows(sending: np.ndarray, turning: np.ndarray, priority: np.ndarray,
+                       receiving: np.ndarray) -> np.ndarray:
+    """Turning flows ``q[i, j]`` (veh per step) of one node.
+
+    Args:
+        sending: S_i, demand of each incoming link (veh), shape (I,).
+        turning: beta_ij, turning fractions, rows sum to 1 where S_i > 0, shape (I, J).
+        priority: alpha_i > 0, e.g. the incoming capacities, shape (I,).
+        receiving: R_j, supply of each outgoing link (veh; ``np.inf`` for a sink), shape (J,).
+    """
+    n_in, n_out = turning.shape
+    flows = np.zeros((n_in, n_out))
+    demand = np.empty((n_in, n_out))
+    for i in range(n_in):
+        for j in range(n_out):
+            demand[i, j] = sending[i] * turning[i, j]
+    supply = receiving.copy()
+    # an inflow takes part while it still has demand towards some outflow
+    active = np.zeros(n_in, dtype=np.bool_)
+    for i in range(n_in):
+        active[i] = sending[i] > EPS
+    while True:
+        # reduction factor a_j = R~_j / sum_{i in U_j} alpha_i beta_ij for outflows still contested
+        best_j = -1
+        best_a = np.inf
+        for j in range(n_out):
+            weight = 0.0
+            for i in range(n_in):
+                if active[i] and demand[i, j] > EPS:
+                    weight += priority[i] * turning[i, j]
+            if weight > 0.0:
+                a = max(supply[j], 0.0) / weight
+                if a < best_a:
+                    best_a = a
+                    best_j = j
+        if best_j < 0:
+            break
+        # inflows whose whole demand fits under the most restrictive factor are demand-constrained
+        any_demand_constrained = False
+        for i in range(n_in):
+            if active[i] and sending[i] <= best_a * priority[i] + EPS:
+                any_demand_constrained = True
+                active[i] = False
+                for j in range(n_out):
+                    flows[i, j] = demand[i, j]
+                    supply[j] -= demand[i, j]
+        if any_demand_constrained:
+            continue
+        # otherwise every inflow competing for best_j is limited by it (FIFO over its turns)
+        for i in range(n_in):
+            if active[i] and demand[i, best_j] > EPS:
+                active[i] = False
+                q = best_a * priority[i]
+                for j in range(n_out):
+                    flows[i, j] = q * turning[i, j]
+                    supply[j] -= flows[i, j]
+    return flows
