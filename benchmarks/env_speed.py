@@ -6,8 +6,9 @@ same departures, routes, detectors and options (``--seed S``); the overhead is t
 wall times (median of ``--repeats``), the binary's time including its start-up and network
 parse, as a user would run it; ``overhead_ratio_vs_simulation_clock`` compares with SUMO's own
 clock of the simulation loop alone (``performance/clockDuration`` of --statistic-output).
-Throughput: episodes per second with a ``SubprocVecEnv``
-of 1 and of 2 workers. Prints one JSON object.
+Throughput: episodes per second with a ``SubprocVecEnv`` of 1 and of 2 workers (lockstep,
+different seeds per worker, as in training), next to the ceiling of the machine itself: the
+speed-up of two identical raw ``sumo`` runs side by side. Prints one JSON object.
 
     python benchmarks/env_speed.py [--networks two-route corridor] [--repeats 5] [--episodes 8]
 """
@@ -62,6 +63,13 @@ def env_vs_raw(name: str, repeats: int, seed: int) -> dict:
             started = time.perf_counter()
             subprocess.run(command, check=True, capture_output=True)
             raw_times.append(time.perf_counter() - started)
+        # the machine's own ceiling: two identical raw runs side by side
+        started = time.perf_counter()
+        pair = [subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                for _ in range(2)]
+        for process in pair:
+            process.wait()
+        raw_pair_s = time.perf_counter() - started
         root = ET.parse(stats).getroot()
         raw_clock = float(root.find("performance").get("clockDuration"))
         trips = root.find("vehicleTripStatistics")
@@ -74,6 +82,7 @@ def env_vs_raw(name: str, repeats: int, seed: int) -> dict:
             "raw_sumo_simulation_clock_s": raw_clock,
             "overhead_ratio_vs_simulation_clock": round(env_s / raw_clock, 3)
             if raw_clock > 0 else None,
+            "raw_sumo_2_concurrent_speedup": round(2 * raw_s / raw_pair_s, 3),
             "env_ttt": info["ttt"],
             "raw_sumo_ttt": raw_ttt, "simulated_s_per_wall_s": round(info["end_time"] / env_s)}
 
