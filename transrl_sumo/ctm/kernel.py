@@ -24,18 +24,20 @@ from transrl_sumo.ctm.node_model import EPS, general_node_flows
 def run_ctm(departures, path_queue, cell_send, cell_recv, cell_capacity, cell_storage,
             internal_up, internal_down, node_in_ptr, node_in, node_out_ptr, node_out, turn_out,
             link_first_cell, link_last_cell, incident_first, incident_last, incident_start,
-            incident_end, incident_factor, n_steps):
+            incident_end, incident_factor, n_steps, record_cells):
     """Simulate ``n_steps`` steps (or fewer, once the network is empty after the last departure).
 
     Args:
         departures: (steps_with_demand, P) vehicles departing per step and path.
         n_steps: hard limit on steps (the cut-off).
+        record_cells: also return the occupancy of every cell at every step.
 
     Returns:
         entered: (n_steps + 1, L+O) cumulative vehicles entered per link / queue.
         exited: (n_steps + 1, L+O) cumulative vehicles left per link / queue.
         arrived: (n_steps + 1, P) cumulative arrivals per path.
         steps: number of steps actually simulated.
+        occupancy: (n_steps + 1, C+O) vehicles per cell if ``record_cells``, else (1, C+O).
     """
     n_cells = cell_send.shape[0]
     n_paths = departures.shape[1]
@@ -52,6 +54,7 @@ def run_ctm(departures, path_queue, cell_send, cell_recv, cell_capacity, cell_st
     exited = np.zeros((n_steps + 1, n_links))
     arrived = np.zeros((n_steps + 1, n_paths))
     last_departure = departures.shape[0]
+    occupancy = np.zeros((n_steps + 1 if record_cells else 1, n_cells))
     # cell -> link (or queue) it starts / ends, for the cumulative counts
     starts_link = np.full(n_cells, -1)
     ends_link = np.full(n_cells, -1)
@@ -160,6 +163,8 @@ def run_ctm(departures, path_queue, cell_send, cell_recv, cell_capacity, cell_st
                 entered[step + 1, starts_link[c]] += in_c
             if ends_link[c] >= 0:
                 exited[step + 1, ends_link[c]] += out_c
+            if record_cells:
+                occupancy[step + 1, c] = n[c].sum()
     else:
         step = n_steps
-    return entered, exited, arrived, step
+    return entered, exited, arrived, step, occupancy

@@ -21,6 +21,7 @@ class CTMResult:
         arrived: (T+1, P) cumulative arrivals per path.
         ttt: total travel time, veh·s, origin queues included, vehicles still in the network
             at the cut-off counted up to it.
+        occupancy: (T+1, C+O) vehicles per cell, only when requested (else None).
     """
 
     times: np.ndarray
@@ -29,6 +30,7 @@ class CTMResult:
     departed: np.ndarray
     arrived: np.ndarray
     ttt: float
+    occupancy: np.ndarray | None = None
 
     @property
     def in_system_at_end(self) -> float:
@@ -57,18 +59,25 @@ def departures_per_step(network: CTMNetwork, vehicles: np.ndarray,
     return out
 
 
-def load(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndarray]) -> CTMResult:
-    """Run the CTM from time 0 to the scenario's cut-off (stopping early once empty)."""
+def load(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndarray],
+         record_cells: bool = False) -> CTMResult:
+    """Run the CTM from time 0 to the scenario's cut-off (stopping early once empty).
+
+    Args:
+        vehicles: (n_ods, intervals) vehicles per OD and demand interval.
+        ratios: per OD, (intervals, n_paths) path ratios.
+        record_cells: keep every cell's occupancy at every step (for analysis and tests).
+    """
     dt = network.config.dt
     departures = departures_per_step(network, vehicles, ratios)
     n_steps = int(np.ceil(network.scenario.timing.cutoff / dt))
-    entered, exited, arrived, steps = run_ctm(
+    entered, exited, arrived, steps, occupancy = run_ctm(
         departures, network.path_queue, network.cell_send, network.cell_recv,
         network.cell_capacity, network.cell_storage, network.internal_up,
         network.internal_down, network.node_in_ptr, network.node_in, network.node_out_ptr,
         network.node_out, network.turn_out, network.link_first_cell, network.link_last_cell,
         network.incident_first, network.incident_last, network.incident_start,
-        network.incident_end, network.incident_factor, n_steps)
+        network.incident_end, network.incident_factor, n_steps, record_cells)
     rows = steps + 1
     entered, exited, arrived = entered[:rows], exited[:rows], arrived[:rows]
     departed = np.concatenate(([0.0], np.cumsum(departures.sum(axis=1))))
@@ -79,4 +88,5 @@ def load(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndarray]) ->
     # departures and arrivals are uniform within a step: the trapezoid rule is exact
     ttt = float(dt * (in_system[:-1] + in_system[1:]).sum() / 2.0)
     return CTMResult(times=np.arange(rows) * dt, entered=entered, exited=exited,
-                     departed=departed, arrived=arrived, ttt=ttt)
+                     departed=departed, arrived=arrived, ttt=ttt,
+                     occupancy=occupancy[:rows] if record_cells else None)

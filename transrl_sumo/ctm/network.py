@@ -98,10 +98,14 @@ def link_fundamental_diagram(scenario: Scenario, link: str) -> LinkFD:
     """The calibrated (unperturbed) fundamental diagram of a link."""
     edge = scenario.network.edges[link]
     params = scenario.link_params.get(link)
-    v = params.free_flow_speed if params and params.free_flow_speed else edge.speed
     defaults = road_type(edge.speed)
-    capacity = params.capacity if params and params.capacity else defaults.capacity
-    jam = params.jam_density if params and params.jam_density else defaults.jam_density
+
+    def pick(value: float | None, default: float) -> float:
+        return default if value is None else value
+
+    v = pick(params.free_flow_speed if params else None, edge.speed)
+    capacity = pick(params.capacity if params else None, defaults.capacity)
+    jam = pick(params.jam_density if params else None, defaults.jam_density)
     return LinkFD(v=v, capacity=capacity * edge.lanes / 3600.0,
                   jam_density=jam * edge.lanes / 1000.0)
 
@@ -117,6 +121,13 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
     file = scenario.directory / "scenario.toml"
     if not (math.isfinite(dt) and dt > 0):
         raise ScenarioError(file, f"CTM time step must be positive, got {dt}")
+    edges = scenario.network.edges
+    for od in scenario.ods:
+        for p, path in enumerate(od.paths):
+            for a, b in zip(path[:-1], path[1:], strict=True):
+                if edges[a].to_node != edges[b].from_node:
+                    raise ScenarioError(file, f"od {od.id!r} path {p}: link {a!r} does not "
+                                        f"end where {b!r} starts (disconnected path)")
     used = sorted({e for od in scenario.ods for p in od.paths for e in p})
     fds = [link_fundamental_diagram(scenario, link) for link in used]
     if config.mismatch is not None:
@@ -166,7 +177,6 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
         cap.append(fds[link_index[origin]].capacity * dt)
         storage.append(np.inf)
 
-    edges = scenario.network.edges
     nodes = sorted({edges[link].from_node for link in used} | {edges[link].to_node
                                                                for link in used})
     node_index = {node: k for k, node in enumerate(nodes)}

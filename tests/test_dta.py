@@ -1,0 +1,97 @@
+"""DTA solvers: closed-form UE and SO on a two-route network, and the bundled two-route."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.hand_networks import hand_scenario
+from transrl_sumo.ctm import CTMConfig
+from transrl_sumo.dta import CTMLoader, SolverConfig, solve
+from transrl_sumo.dta.costs import inverse_curve
+from transrl_sumo.scenario import resolve_scenario
+
+# o (2 lanes) -> route 1: r1a (2 lanes, 1500 m, queue storage) + r1b (1 lane, 500 m: the
+# bottleneck, mu1 = 1800 veh/h), route 2: r2 (2 lanes, 2800 m at 10 m/s) -> d (3 lanes).
+ANALYTIC = [("o", "n0", "n1", 500.0, 25.0, 2, 1800.0),
+            ("r1a", "n1", "n2", 1500.0, 25.0, 2, 1800.0),
+            ("r1b", "n2", "n3", 500.0, 25.0, 1, 1800.0),
+            ("r2", "n1", "n3", 2800.0, 10.0, 2, 1800.0),
+            ("d", "n3", "n4", 500.0, 25.0, 3, 1800.0)]
+PATHS = [["o", "r1a", "r1b", "d"], ["o", "r2", "d"]]
+LAMBDA, MU1, DELTA, H, T = 3000 / 3600, 1800 / 3600, 200.0, 1800.0, 300.0
+T1 = (500 + 1500 + 500 + 500) / 25.0  # 120 s
+
+
+def _analytic():
+    scenario = hand_scenario(ANALYTIC, PATHS, [3000.0] * 6 + [0.0] * 2, interval=300)
+    vehicles = np.array([[LAMBDA * T] * 6 + [0.0] * 2])
+    return scenario, vehicles
+
+
+def test_closed_form_two_route_ue_and_so() -> None:
+    """lambda = 3000 veh/h for H = 1800 s; route 1 free-flow T1 = 120 s with a bottleneck
+    mu1 = 1800 veh/h; route 2 uncongested, T2 = T1 + Delta, Delta = 280 - 80 = 200 s.
+
+    SO: a queue on route 1 is pure waste, so route 1 gets exactly mu1 from the start (ratio
+    mu1 / lambda = 0.6 in every interval), route 2 the rest:
+        TTT_SO = 1500 T1 + (lambda - mu1) H Delta = 180 000 + 120 000 = 300 000 veh·s.
+    UE: everybody takes route 1 until its queue delay reaches Delta, at
+    t* = Delta mu1 / (lambda - mu1) = 300 s (the end of interval 0), then 0.6 keeps the delay at
+    Delta: interval 0 averages a delay of Delta / 2 over lambda T vehicles, later vehicles all
+    cost T1 + Delta:
+        TTT_UE = 1500 T1 + lambda T Delta / 2 + lambda (H - T) Delta
+               = 180 000 + 25 000 + 250 000 = 455 000 veh·s.
+    Route 2 is first used in interval 0 (SO) and interval 1 (UE)."""
+    scenario, vehicles = _analytic()
+    loader = CTMLoader(scenario, CTMConfig(dt=5.0))
+    so = solve(loader, vehicles, SolverConfig(method="so", max_iterations=150))
+    ue = solve(loader, vehicles, SolverConfig(method="due", max_iterations=150))
+    ttt_so = 1500 * T1 + (LAMBDA - MU1) * H * DELTA
+    ttt_ue = 1500 * T1 + LAMBDA * T * DELTA / 2 + LAMBDA * (H - T) * DELTA
+    assert (ttt_so, ttt_ue) == (300_000.0, 455_000.0)
+    assert so.ttt == pytest.approx(ttt_so, rel=0.01)
+    assert ue.ttt == pytest.approx(ttt_ue, rel=0.01)
+
+    def switch(ratios: np.ndarray) -> int:
+        return int(np.flatnonzero(ratios[:6, 1] > 0.02)[0])
+
+    assert abs(switch(so.ratios[0]) - 0) <= 1
+    assert abs(switch(ue.ratios[0]) - 1) <= 1
+    np.testing.assert_allclose(so.ratios[0][1:6, 0], MU1 / LAMBDA, atol=0.05)
+    np.testing.assert_allclose(ue.ratios[0][1:6, 0], MU1 / LAMBDA, atol=0.05)
+    # MSA bookkeeping: deterministic, gaps recorded, the best iterate returned
+    again = solve(loader, vehicles, SolverConfig(method="so", max_iterations=150))
+    assert again.ttt == so.ttt and len(again.history) == len(so.history)
+    assert so.ttt == min(h.ttt for h in so.history)
+
+
+def test_solver_stops_on_iteration_and_gap_limits() -> None:
+    scenario, vehicles = _analytic()
+    loader = CTMLoader(scenario, CTMConfig(dt=5.0))
+    three = solve(loader, vehicles, SolverConfig(method="due", max_iterations=3))
+    assert len(three.history) == 3 and not three.converged
+    loose = solve(loader, vehicles, SolverConfig(method="due", max_iterations=100,
+                                                 gap_tolerance=0.05))
+    assert loose.converged and loose.history[-1].gap <= 0.05
+    # iteration 0 is all-or-nothing on free-flow times: everybody in the route-1 point queue
+    all_on_route_1 = 1500 * T1 + LAMBDA * H**2 * (LAMBDA / MU1 - 1) / 2
+    assert three.history[0].ttt == pytest.approx(all_on_route_1, rel=0.02)
+
+
+def test_so_beats_due_on_bundled_two_route() -> None:
+    scenario = resolve_scenario("two-route")
+    loader = CTMLoader(scenario)
+    from transrl_sumo.demand import realise_demand
+
+    vehicles = realise_demand(scenario, 0.0, None).counts
+    so = solve(loader, vehicles, SolverConfig(method="so", max_iterations=60))
+    ue = solve(loader, vehicles, SolverConfig(method="due", max_iterations=60))
+    assert so.ttt < 0.9 * ue.ttt
+
+
+def test_inverse_curve_by_hand() -> None:
+    times = np.array([0.0, 10.0, 20.0, 30.0])
+    curve = np.array([0.0, 2.0, 2.0, 6.0])
+    np.testing.assert_allclose(inverse_curve(times, curve, np.array([1.0, 2.0, 4.0, 9.0])),
+                               [5.0, 10.0, 25.0, 30.0])
