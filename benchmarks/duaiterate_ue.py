@@ -21,7 +21,9 @@ Procedure:
    Edge travel times are aggregated per ``interval`` (300 s) for the router.
 4. Per iteration: TTT = ``totalTravelTime + totalDepartDelay`` of ``vehicleTripStatistics``
    (i.e. including insertion delay). For the final iteration also the route-1 share per
-   departure interval, read from the route file that iteration simulated.
+   departure interval (from the route file that iteration simulated), the mean experienced
+   trip time per route and interval (tripinfo ``duration + departDelay``) and a relative UE
+   gap (see :func:`route_summary`).
 
 Prints one JSON object.
 
@@ -33,6 +35,7 @@ from __future__ import annotations
 import argparse
 import gzip
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -103,9 +106,10 @@ def run_dua(workdir: Path, net_file: Path, trips: Path, iterations: int, end: in
             aggregation: int, seed: int, mesosim: bool) -> None:
     """Run duaIterate.py in ``workdir`` (iterations 0 .. iterations-1)."""
     home = sumo_home()
+    # "--time-to-teleport=-1": a bare "-1" is taken as an option (duaIterate has -7)
     cmd = [sys.executable, str(home / "tools" / "assign" / "duaIterate.py"),
            "-n", str(net_file), "-t", str(trips), "-l", str(iterations), "-e", str(end),
-           "-a", str(aggregation), "--time-to-teleport=-1"]  # "-1" alone: argparse sees an option (-7 exists)
+           "-a", str(aggregation), "--time-to-teleport=-1"]
     if mesosim:
         cmd.append("--mesosim")
     cmd += ["sumo--step-length", "1", "sumo--seed", str(seed),
@@ -130,21 +134,55 @@ def ttt_veh_s(stats: dict[str, dict[str, float]]) -> float:
     return trip["totalTravelTime"] + trip["totalDepartDelay"]
 
 
-def route_shares(route_file: Path, paths: tuple[Path_, ...],
-                 intervals: int) -> tuple[list[float], dict[str, int]]:
-    """Share of each interval's vehicles on ``paths[0]``; also counts of routes taken."""
+def vehicle_routes(route_file: Path, paths: tuple[Path_, ...]) -> dict[str, int]:
+    """Vehicle id -> path index (0-based; -1 for a route not among ``paths``)."""
     opener = gzip.open if route_file.suffix == ".gz" else open
-    on_first, total = np.zeros(intervals), np.zeros(intervals)
-    taken: dict[str, int] = {}
     with opener(route_file, "rb") as f:
-        for vehicle in ET.parse(f).getroot().iter("vehicle"):
-            edges = tuple(vehicle.find("route").get("edges").split())
-            name = f"route{paths.index(edges) + 1}" if edges in paths else " ".join(edges)
-            taken[name] = taken.get(name, 0) + 1
-            t = int(vehicle.get("id").split("_")[1])
-            total[t] += 1
-            on_first[t] += edges == paths[0]
-    return [round(float(x), 4) for x in on_first / np.maximum(total, 1)], taken
+        root = ET.parse(f).getroot()
+    routes: dict[str, int] = {}
+    for vehicle in root.iter("vehicle"):
+        edges = tuple(vehicle.find("route").get("edges").split())
+        routes[vehicle.get("id")] = paths.index(edges) if edges in paths else -1
+    return routes
+
+
+def trip_times(tripinfo_file: Path) -> dict[str, float]:
+    """Vehicle id -> travel time including insertion delay (duration + departDelay)."""
+    root = ET.parse(tripinfo_file).getroot()
+    return {t.get("id"): float(t.get("duration")) + float(t.get("departDelay"))
+            for t in root.iter("tripinfo")}
+
+
+def interval_of(vehicle_id: str) -> int:
+    """Departure interval encoded in the id ``v_<interval>_<index>``."""
+    return int(vehicle_id.split("_")[1])
+
+
+def route_summary(routes: dict[str, int], times: dict[str, float], n_paths: int,
+                  intervals: int) -> dict:
+    """Route-1 share and mean experienced time per route and interval; a UE gap.
+
+    The gap is sum over vehicles of (own time - the best route's mean time of its interval)
+    over the total time, using only intervals in which every path was used; 0 at an exact UE.
+    """
+    count = np.zeros((intervals, n_paths))
+    time_sum = np.zeros((intervals, n_paths))
+    for vid, path in routes.items():
+        if path < 0:
+            raise RuntimeError(f"vehicle {vid} took a route outside the scenario paths")
+        count[interval_of(vid), path] += 1
+        time_sum[interval_of(vid), path] += times[vid]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = time_sum / count
+    both = (count > 0).all(axis=1)
+    excess = (time_sum - count * np.nanmin(mean, axis=1, keepdims=True))[both].sum()
+    return {
+        "route1_share_per_interval": [round(float(x), 4) for x in count[:, 0] / count.sum(1)],
+        "route_counts_per_interval": count.astype(int).T.tolist(),
+        "mean_trip_time_s_per_interval": [[None if math.isnan(x) else round(float(x), 1)
+                                           for x in row] for row in mean.T],
+        "ue_relative_gap": round(float(excess / sum(times.values())), 4),
+    }
 
 
 def iteration_route_file(workdir: Path, step: int) -> Path:
@@ -181,8 +219,9 @@ def run(scenario: Scenario, iterations: int, seed: int, mesosim: bool,
         seconds = time.perf_counter() - start
         per_iteration = [read_statistics(workdir / f"{s:03d}" / "stat.xml")
                          for s in range(iterations)]
-        shares, taken = route_shares(iteration_route_file(workdir, iterations - 1),
-                                     paths, intervals)
+        last = iterations - 1
+        routes = vehicle_routes(iteration_route_file(workdir, last), paths)
+        times = trip_times(workdir / f"{last:03d}" / f"tripinfo_{last:03d}.xml")
     finally:
         if keep is not None:
             shutil.copytree(workdir, keep, dirs_exist_ok=True)
@@ -194,9 +233,8 @@ def run(scenario: Scenario, iterations: int, seed: int, mesosim: bool,
         "scenario": scenario.name,
         "ttt_veh_s": round(ttts[-1], 2),
         "ttt_veh_h": round(ttts[-1] / 3600.0, 3),
-        "route1_share_per_interval": shares,
-        "route1_share_overall": round(taken.get("route1", 0) / sum(counts), 4),
-        "routes_taken_final": taken,
+        **route_summary(routes, times, len(paths), intervals),
+        "route1_share_overall": round(sum(p == 0 for p in routes.values()) / len(routes), 4),
         "vehicles_per_interval": counts,
         "iterations": iterations,
         "seconds": round(seconds, 1),

@@ -127,7 +127,8 @@ def test_mismatch_is_seeded_and_within_range() -> None:
     scenario = resolve_scenario("two-route")
     plain = build_ctm(scenario)
     mismatched = build_ctm(scenario, CTMConfig(mismatch=(0.1, 0.2), mismatch_seed=3))
-    ratio = np.array([m.capacity / p.capacity for m, p in zip(mismatched.link_fd, plain.link_fd)])
+    ratio = np.array([m.capacity / p.capacity for m, p in zip(mismatched.link_fd, plain.link_fd,
+                                                                 strict=True)])
     assert np.all((np.abs(ratio - 1) >= 0.1 - 1e-12) & (np.abs(ratio - 1) <= 0.2 + 1e-12))
 
 

@@ -29,6 +29,14 @@ def cmd_networks(args: argparse.Namespace) -> None:
         print(f"{network.name:<12} {network.description}")
 
 
+def _assignment_context(args: argparse.Namespace):
+    from transrl_sumo.assignment import parse_mismatch
+    from transrl_sumo.policies import AssignmentContext
+
+    return AssignmentContext(mismatch=parse_mismatch(args.mismatch),
+                             mismatch_seed=args.mismatch_seed)
+
+
 def cmd_simulate(args: argparse.Namespace) -> None:
     from transrl_sumo.evaluation.runner import run_episodes, summarise
     from transrl_sumo.policies import make_policy
@@ -38,7 +46,7 @@ def cmd_simulate(args: argparse.Namespace) -> None:
     if args.episodes < 1:
         raise _usage("--episodes must be at least 1")
     scenario = resolve_scenario(args.network)
-    policy = make_policy(args.policy, scenario)
+    policy = make_policy(args.policy, scenario, _assignment_context(args))
     sumo = SumoOptions.from_string(args.sumo_args, gui=args.gui)
     env = RoutingEnv(scenario, EnvConfig(beta=args.beta, incidents=tuple(args.incident),
                                          sumo=sumo))
@@ -66,6 +74,71 @@ def cmd_simulate(args: argparse.Namespace) -> None:
         print(f"{policy.name} on {scenario.name}, beta={args.beta:g}: mean TTT "
               f"{summary.mean_ttt / 3600:.1f} veh·h, SD {summary.sd_ttt / 3600:.1f} veh·h "
               f"over {summary.episodes} episode(s)")
+
+
+def cmd_solve(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from transrl_sumo.assignment import (
+        AssignmentSpec,
+        convergence_table,
+        parse_mismatch,
+        ratios_table,
+        solve_assignment,
+    )
+    from transrl_sumo.io import atomic_write_text
+    from transrl_sumo.scenario import resolve_scenario
+
+    scenario = resolve_scenario(args.network)
+    demand_seed = _demand_seed(args.demand)
+    spec = AssignmentSpec(method="due" if args.method == "ue" else "so", model=args.model,
+                          mismatch=parse_mismatch(args.mismatch), mismatch_seed=args.seed,
+                          demand_seed=demand_seed, beta=args.beta,
+                          max_iterations=args.max_iter, dt=args.dt)
+    bar = None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.max_iter, desc=f"solve {args.method} on {args.model}",
+                   unit="it", file=sys.stderr, leave=False)
+
+    def progress(record) -> None:
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(gap=f"{record.gap:.4f}", ttt_h=f"{record.ttt / 3600:.1f}")
+
+    try:
+        result = solve_assignment(scenario, spec, use_cache=not args.no_cache,
+                                  on_iteration=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    out = Path(args.out)
+    atomic_write_text(out / "ratios.csv", ratios_table(scenario, result.ratios))
+    atomic_write_text(out / "convergence.csv", convergence_table(result.history))
+    summary = {"network": scenario.name, "method": args.method, "model": args.model,
+               "ttt_model": result.ttt, "gap": result.gap, "iterations": len(result.history),
+               "best_iteration": result.best_iteration, "seconds": result.seconds,
+               "from_cache": result.from_cache, "out": str(out)}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{args.method} on {args.model} ({scenario.name}): TTT {result.ttt / 3600:.2f} "
+              f"veh·h, relative gap {result.gap:.4g}, {len(result.history)} iterations "
+              f"(best {result.best_iteration}), {result.seconds:.1f} s"
+              f"{' (cached)' if result.from_cache else ''}; wrote {out}/ratios.csv, "
+              "convergence.csv")
+
+
+def _demand_seed(text: str) -> int | None:
+    if text == "mean":
+        return None
+    if text.startswith("episode:"):
+        try:
+            return int(text.removeprefix("episode:"))
+        except ValueError:
+            pass
+    raise _usage(f"--demand must be 'mean' or 'episode:SEED', got {text!r}")
 
 
 def _usage(message: str) -> TransRLError:
@@ -97,8 +170,32 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--gui", action="store_true", help="run sumo-gui (needs a display)")
     simulate.add_argument("--sumo-args", default="", metavar="ARGS",
                           help='extra SUMO options, e.g. "--statistic-output s.xml"')
+    _add_mismatch(simulate, "CTM mismatch for pre-dso and dso")
     simulate.set_defaults(func=cmd_simulate)
+
+    solve = commands.add_parser("solve", help="solve DUE or SO on the CTM or in SUMO")
+    solve.add_argument("network", help="bundled network name or scenario directory")
+    solve.add_argument("--method", choices=["so", "ue"], required=True)
+    solve.add_argument("--model", choices=["ctm", "sumo"], default="ctm")
+    solve.add_argument("--mismatch", default=None, metavar="LOW:HIGH",
+                       help="perturb CTM speeds and capacities by 1 +- U[LOW, HIGH]")
+    solve.add_argument("--seed", type=int, default=0,
+                       help="seed of the mismatch (CTM) or of SUMO (default 0)")
+    solve.add_argument("--demand", default="mean", metavar="mean|episode:SEED",
+                       help="mean demand, or the demand of episode SEED (with --beta)")
+    solve.add_argument("--beta", type=float, default=0.1)
+    solve.add_argument("--max-iter", type=int, default=100)
+    solve.add_argument("--dt", type=float, default=5.0, help="CTM time step, s")
+    solve.add_argument("--no-cache", action="store_true", help="do not reuse a cached solve")
+    solve.add_argument("--out", required=True, help="directory for ratios.csv, convergence.csv")
+    solve.add_argument("--json", action="store_true", help="print one JSON summary")
+    solve.set_defaults(func=cmd_solve)
     return parser
+
+
+def _add_mismatch(parser: argparse.ArgumentParser, text: str) -> None:
+    parser.add_argument("--mismatch", default=None, metavar="LOW:HIGH", help=text)
+    parser.add_argument("--mismatch-seed", type=int, default=0)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

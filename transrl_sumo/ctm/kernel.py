@@ -58,9 +58,9 @@ def run_ctm(departures, path_queue, cell_send, cell_recv, cell_capacity, cell_st
     # cell -> link (or queue) it starts / ends, for the cumulative counts
     starts_link = np.full(n_cells, -1)
     ends_link = np.full(n_cells, -1)
-    for l in range(n_links):
-        starts_link[link_first_cell[l]] = l
-        ends_link[link_last_cell[l]] = l
+    for link in range(n_links):
+        starts_link[link_first_cell[link]] = link
+        ends_link[link_last_cell[link]] = link
     step = 0
     for step in range(n_steps):
         entered[step + 1] = entered[step]

@@ -104,15 +104,20 @@ class RoutingEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode. Its seed is ``seed`` if given, else drawn from ``self.np_random``.
 
-        The episode seed fixes both the demand draw and SUMO's ``--seed``.
-        ``options={"demand": "mean"}`` runs the deterministic mean demand instead.
+        The episode seed fixes both the demand draw and SUMO's ``--seed``. Options:
+        ``{"demand": "mean"}`` runs the deterministic mean demand instead;
+        ``{"counts": array}`` runs exactly these vehicles per OD and interval.
         """
         super().reset(seed=seed)
         self.episode_seed = int(seed) if seed is not None else int(
             self.np_random.integers(0, 2**31 - 1))
-        mean = bool(options and options.get("demand") == "mean")
-        self._demand = realise_demand(self.scenario, self.config.beta,
-                                      None if mean else self.episode_seed)
+        options = options or {}
+        if "counts" in options:
+            self._demand = self._given_counts(options["counts"])
+        else:
+            mean = options.get("demand") == "mean"
+            self._demand = realise_demand(self.scenario, self.config.beta,
+                                          None if mean else self.episode_seed)
         self.session.start(self.episode_seed, self._incidents)
         self._interval = 0
         self._arrivals = np.zeros(self.scenario.timing.intervals)
@@ -162,6 +167,15 @@ class RoutingEnv(gym.Env):
 
     # -- helpers ---------------------------------------------------------------------------------
 
+    def _given_counts(self, counts: np.ndarray) -> DemandRealisation:
+        counts = np.asarray(counts)
+        shape = (len(self.scenario.ods), self.scenario.timing.intervals)
+        if counts.shape != shape or np.any(counts < 0) or np.any(counts != np.round(counts)):
+            raise ValueError(f"counts must be non-negative integers of shape {shape}")
+        counts = counts.astype(np.int64)
+        return DemandRealisation(seed=None, counts=counts,
+                                 rates=counts * 3600.0 / self.scenario.timing.interval)
+
     def _insert_interval(self, k: int, controlled: list[np.ndarray]) -> dict[str, list[float]]:
         """Insert every OD's vehicles departing in interval k; return the ratios applied.
 
@@ -178,7 +192,8 @@ class RoutingEnv(gym.Env):
             n = int(self._demand.counts[i, k])
             paths = interleave(largest_remainder(n, ratios))
             departs = departure_times(n, k * interval, interval)
-            batches += [(int(t), i, j, int(p)) for j, (t, p) in enumerate(zip(departs, paths))]
+            batches += [(int(t), i, j, int(p))
+                        for j, (t, p) in enumerate(zip(departs, paths, strict=True))]
             applied[od.id] = [float(r) for r in ratios]
         batches.sort()
         self.session.add_vehicles(

@@ -1,0 +1,101 @@
+"""Policies built from dynamic traffic assignment solutions.
+
+* ``pre-dso``: system optimum on the (possibly mismatched) CTM with the historical mean demand;
+  open-loop ratios per interval, solved once and cached. Also TransRL's teacher.
+* ``dso``: system optimum on the same CTM with the *realised* demand of the episode being run
+  (solved at every reset): it knows the future, an upper reference, not deployable.
+* ``ue``: dynamic user equilibrium in SUMO itself with mean demand, cached: what drivers settle
+  into without guidance, the no-control baseline.
+* ``ue-ctm``: the same equilibrium on the CTM.
+* ``so-sumo``: system optimum in SUMO with mean demand: pre-DSO with a perfect model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from transrl_sumo.assignment import AssignmentSpec, solve_assignment
+from transrl_sumo.ctm import CTMConfig
+from transrl_sumo.dta import CTMLoader, SolverConfig, solve
+from transrl_sumo.scenario.model import Scenario
+
+
+@dataclass(frozen=True)
+class AssignmentContext:
+    """Settings shared by the assignment-based policies.
+
+    Attributes:
+        mismatch: CTM perturbation range for pre-DSO and DSO (None: calibrated model).
+        mismatch_seed: seed of the perturbation.
+        ctm_iterations: MSA iterations on the CTM.
+        sumo_iterations: MSA iterations on SUMO (each one is a full SUMO episode).
+        dt: CTM time step, s.
+        use_cache: reuse solved assignments from the cache.
+    """
+
+    mismatch: tuple[float, float] | None = None
+    mismatch_seed: int = 0
+    ctm_iterations: int = 100
+    sumo_iterations: int = 30
+    dt: float = 5.0
+    use_cache: bool = True
+
+
+class OpenLoopPolicy:
+    """Path ratios fixed per interval in advance (controlled ODs only)."""
+
+    def __init__(self, name: str, scenario: Scenario, ratios: list[np.ndarray]) -> None:
+        self.name = name
+        self._controlled = [r for od, r in zip(scenario.ods, ratios, strict=True)
+                            if od.controlled]
+
+    def reset(self, scenario: Scenario, info: dict[str, Any]) -> None:
+        pass
+
+    def ratios(self, interval: int, observation: np.ndarray) -> list[np.ndarray]:
+        return [r[interval] for r in self._controlled]
+
+
+class DSOPolicy:
+    """System optimum on the CTM for the realised demand of each episode (an oracle)."""
+
+    name = "dso"
+
+    def __init__(self, scenario: Scenario, context: AssignmentContext) -> None:
+        self._loader = CTMLoader(scenario, CTMConfig(dt=context.dt, mismatch=context.mismatch,
+                                                     mismatch_seed=context.mismatch_seed))
+        self._config = SolverConfig(method="so", max_iterations=context.ctm_iterations)
+        self._open_loop: OpenLoopPolicy | None = None
+
+    def reset(self, scenario: Scenario, info: dict[str, Any]) -> None:
+        solution = solve(self._loader, info["demand_counts"], self._config)
+        self._open_loop = OpenLoopPolicy(self.name, scenario, solution.ratios)
+
+    def ratios(self, interval: int, observation: np.ndarray) -> list[np.ndarray]:
+        if self._open_loop is None:
+            raise RuntimeError("DSOPolicy.reset must be called with the episode's info first")
+        return self._open_loop.ratios(interval, observation)
+
+
+#: policy name -> (method, model, uses the CTM mismatch)
+SOLVED_POLICIES = {
+    "pre-dso": ("so", "ctm", True),
+    "ue": ("due", "sumo", False),
+    "ue-ctm": ("due", "ctm", False),
+    "so-sumo": ("so", "sumo", False),
+}
+
+
+def solved_policy(name: str, scenario: Scenario, context: AssignmentContext) -> OpenLoopPolicy:
+    """One of :data:`SOLVED_POLICIES`, solved with mean demand (cached)."""
+    method, model, mismatched = SOLVED_POLICIES[name]
+    spec = AssignmentSpec(
+        method=method, model=model, mismatch=context.mismatch if mismatched else None,
+        mismatch_seed=context.mismatch_seed if mismatched else 0, demand_seed=None,
+        max_iterations=context.ctm_iterations if model == "ctm" else context.sumo_iterations,
+        dt=context.dt)
+    result = solve_assignment(scenario, spec, use_cache=context.use_cache)
+    return OpenLoopPolicy(name, scenario, result.ratios)

@@ -1,0 +1,125 @@
+"""SUMO as a :class:`~transrl_sumo.dta.loading.NetworkLoader`: the same DTA code on the true system.
+
+A loading runs one SUMO episode (fixed seed, so repeated loadings of the same ratios agree)
+with the given vehicles per OD and interval and the given path ratios, and reads every
+vehicle's edge exit times from SUMO's ``--vehroute-output`` (``exit-times``) to build the
+cumulative counts per link; the origin queue of a vehicle spans its scheduled to its actual
+departure. Vehicle counts are rounded to integers.
+
+libsumo allows one simulation per process: do not run a loading while another simulation of
+the same process is live.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from transrl_sumo.dta.loading import Loading, arrivals_per_interval
+from transrl_sumo.scenario.model import Scenario
+from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
+from transrl_sumo.sumo.options import SumoOptions
+from transrl_sumo.sumo.session import route_id
+
+
+class SumoLoader:
+    """Loads demand in SUMO (deterministic for a given ``seed``)."""
+
+    name = "sumo"
+
+    def __init__(self, scenario: Scenario, options: SumoOptions | None = None,
+                 seed: int = 0) -> None:
+        self.scenario = scenario
+        self.options = options or SumoOptions()
+        self.seed = seed
+        used = sorted({e for od in scenario.ods for p in od.paths for e in p})
+        self.origins = sorted({od.origin for od in scenario.ods})
+        self.link_ids = tuple(used)
+        self._link_index = {link: i for i, link in enumerate(used)}
+        edges = scenario.network.edges
+        self.free_flow_time = np.array([edges[e].free_flow_time for e in used]
+                                       + [0.0] * len(self.origins))
+        path_od, path_index, path_links = [], [], []
+        self._route_links: dict[str, np.ndarray] = {}
+        for i, od in enumerate(scenario.ods):
+            queue = len(used) + self.origins.index(od.origin)
+            for p, path in enumerate(od.paths):
+                links = np.array([queue] + [self._link_index[e] for e in path], dtype=np.int64)
+                path_od.append(i)
+                path_index.append(p)
+                path_links.append(links)
+                self._route_links[route_id(od.id, p)] = links
+        self.path_od = np.array(path_od, dtype=np.int64)
+        self.path_index = np.array(path_index, dtype=np.int64)
+        self.path_links = tuple(path_links)
+
+    def load(self, vehicles: np.ndarray, ratios: list[np.ndarray]) -> Loading:
+        counts = np.rint(np.asarray(vehicles, dtype=float)).astype(np.int64)
+        with tempfile.TemporaryDirectory(prefix="transrl_sumo_loader_") as tmp:
+            routes_file = Path(tmp) / "vehroutes.xml"
+            extra = ("--vehroute-output", str(routes_file), "--vehroute-output.exit-times",
+                     "true", "--vehroute-output.write-unfinished", "true")
+            options = SumoOptions(time_to_teleport=self.options.time_to_teleport,
+                                  extra_args=self.options.extra_args + extra)
+            env = RoutingEnv(self.scenario, EnvConfig(beta=0.0, sumo=options))
+            try:
+                env.reset(seed=self.seed, options={"counts": counts})
+                controlled = [i for i, od in enumerate(self.scenario.ods) if od.controlled]
+                done, k = False, 0
+                while not done:
+                    action = env.action_map.to_action([ratios[i][k] for i in controlled])
+                    *_, done, _, info = env.step(action)
+                    k += 1
+                scheduled = env.session.vehicles
+            finally:
+                env.close()
+            return self._curves(routes_file, scheduled, info)
+
+    def _curves(self, routes_file: Path, scheduled: list[tuple[str, str, int]],
+                info: dict) -> Loading:
+        end = int(info["end_time"])
+        n_links = len(self.free_flow_time)
+        entries: list[list[float]] = [[] for _ in range(n_links)]
+        exits: list[list[float]] = [[] for _ in range(n_links)]
+        departed: dict[str, float] = {}
+        arrivals: list[float] = []
+        for vehicle in ET.parse(routes_file).getroot().iter("vehicle"):
+            vid = vehicle.get("id")
+            depart = float(vehicle.get("depart"))
+            departed[vid] = depart
+            route = vehicle.find("route")
+            edges = route.get("edges").split()
+            exit_times = [float(x) for x in (route.get("exitTimes") or "").split()]
+            t = depart
+            for i, edge in enumerate(edges):
+                link = self._link_index[edge]
+                entries[link].append(t)
+                if i < len(exit_times):
+                    exits[link].append(exit_times[i])
+                    t = exit_times[i]
+                else:
+                    break
+            if vehicle.get("arrival") not in (None, "-1", "-1.00"):
+                arrivals.append(float(vehicle.get("arrival")))
+        for vid, route, sched in scheduled:
+            queue = self._route_links[route][0]
+            entries[queue].append(float(sched))
+            if vid in departed:
+                exits[queue].append(departed[vid])
+        times = np.arange(end + 1, dtype=float)
+
+        def cumulative(events: list[float]) -> np.ndarray:
+            return np.searchsorted(np.sort(np.asarray(events)), times, side="right").astype(float)
+
+        entered = np.stack([cumulative(e) for e in entries], axis=1)
+        exited = np.stack([cumulative(e) for e in exits], axis=1)
+        timing = self.scenario.timing
+        return Loading(
+            times=times, entered=entered, exited=exited, free_flow_time=self.free_flow_time,
+            path_links=self.path_links, path_od=self.path_od, path_index=self.path_index,
+            ttt=float(info["ttt"]),
+            arrivals_per_interval=arrivals_per_interval(
+                times, cumulative(arrivals), timing.interval, timing.intervals))
