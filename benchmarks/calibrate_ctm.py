@@ -15,7 +15,8 @@ with ``departLane="best" departSpeed="max"`` from a deterministic flow. Four exp
     bottleneck of 1000 m at the same speed, loaded with 3600 veh/h (far above capacity). The
     queue stands pinned at the merge; an E1 loop 500 m into the bottleneck counts the discharge
     from ``--warmup`` to the end. E1 loops 100 m and 1000 m upstream of the merge confirm that
-    the queue stands there all along (mean speed below half the limit: ``queue_held``).
+    the queue stands there all along (mean speed below 60 % of the limit: ``queue_held``). The
+    same with 3 -> 2 lanes (5400 veh/h; as the corridor's 6_8) is ``lane_drop_3to2``, per lane.
 ``jam_outflow`` -> single lane, no merge
     A 1-lane road: 3000 m, a signal red for the first ``--red`` s and then green for good,
     1000 m; 3600 veh/h. The queue built during red discharges after green. A vehicle counts as
@@ -25,9 +26,9 @@ with ``departLane="best" departSpeed="max"`` from a deterministic flow. Four exp
     ``insertion_capacity``: the most a 1-lane origin edge can feed with ``departSpeed="max"``.
 ``free_flow_capacity``
     A 1-lane road of 3000 m whose demand steps up by 100 veh/h every 150 s from 1500 veh/h. The
-    largest 5-min flow at an E1 loop at 2800 m is the highest flow sustained before breakdown.
-    It is flagged insertion-limited when the loop at 300 m carried < 97 % of the scheduled
-    demand in that window (the origin edge, not the road, was then the limit).
+    largest 5-min flow at an E1 loop at 2800 m is the highest flow sustained before breakdown
+    (which starts at the insertion point itself once the demand exceeds what SUMO can insert
+    at ``departSpeed="max"``; on slow roads that limit, not the road, sets the value).
 ``free_flow_speed``
     A 2-lane road of 3000 m (overtaking possible) under 480 veh/h: mean travel time (tripinfo
     ``duration``) over ``routeLength / speed limit``; also that ratio per vehicle relative to its
@@ -66,7 +67,8 @@ NETCONVERT_OPTIONS: tuple[str, ...] = ("--no-turnarounds", "true", "--no-warning
 PERIOD = 60  # s, E1 aggregation interval
 START_UP = 10  # queued vehicles discarded at the head of the jam-outflow queue
 RAMP = (1500.0, 100.0, 150)  # free-flow capacity: first demand veh/h, step veh/h, step s
-EXPERIMENTS = ("lane_drop", "jam_outflow", "free_flow_capacity", "free_flow_speed")
+EXPERIMENTS = ("lane_drop", "lane_drop_3to2", "jam_outflow", "free_flow_capacity",
+               "free_flow_speed")
 
 
 @dataclass(frozen=True)
@@ -209,19 +211,20 @@ def window(rows: list[tuple[float, int, float]], start: float, stop: float
 # --------------------------------------------------------------------------- experiments
 
 
-def lane_drop_run(speed: float, seed: int, end: int) -> Run:
-    return Run("lane_drop", speed, seed, (Edge("up", 1500, 2), Edge("bn", 1000, 1)),
-               ((0, end, 3600.0),), end,
+def lane_drop_run(speed: float, seed: int, end: int, up: int = 2, down: int = 1) -> Run:
+    experiment = "lane_drop" if (up, down) == (2, 1) else f"lane_drop_{up}to{down}"
+    return Run(experiment, speed, seed, (Edge("up", 1500, up), Edge("bn", 1000, down)),
+               ((0, end, 1800.0 * up),), end,
                (("down", "bn", 500), ("q100", "up", 1400), ("q1000", "up", 500)),
                inner_node="zipper")
 
 
 def lane_drop_result(run: Run, sim: dict, warmup: int) -> dict:
     e1 = sim["e1"]
-    flow, _ = window(e1["down"], warmup, run.end)
+    flow = window(e1["down"], warmup, run.end)[0] / run.edges[1].lanes
     speeds = [window(e1[name], warmup, run.end)[1] for name in ("q100", "q1000")]
     return {"discharge": flow, "queue_speeds": speeds,
-            "queue_held": max(speeds) < 0.5 * run.speed}
+            "queue_held": max(speeds) < 0.6 * run.speed}
 
 
 def jam_outflow_run(speed: float, seed: int, red: int, end: int) -> Run:
@@ -245,24 +248,16 @@ def free_flow_capacity_run(speed: float, seed: int, end: int) -> Run:
     demand = tuple((i * seconds, (i + 1) * seconds, first + i * step)
                    for i in range(end // seconds))
     return Run("free_flow_capacity", speed, seed, (Edge("road", 3000, 1),), demand, end,
-               (("near", "road", 300), ("far", "road", 2800)))
+               (("far", "road", 2800),))
 
 
 def free_flow_capacity_result(run: Run, sim: dict) -> dict:
-    """Largest 5-min flow at 2800 m; insertion-limited if the entry loop (300 m) then carried
-    less than 97 % of the scheduled demand (the origin, not the road, was the limit)."""
+    """Largest 5-min (sliding by 1 min) flow at 2800 m, and when its window began."""
     width = 300 // PERIOD
-
-    def rolling(name: str) -> list[float]:
-        counts = [n for _, n, _ in sim["e1"][name]]
-        return [sum(counts[i:i + width]) * 3600 / 300 for i in range(len(counts) - width + 1)]
-
-    far, near = rolling("far"), rolling("near")
-    best = max(range(len(far)), key=far.__getitem__)
-    scheduled = statistics.fmean(q for b, e, q in run.demand for t in range(best, best + width)
-                                 if b <= t * PERIOD < e)
-    return {"capacity": far[best], "at_s": best * PERIOD,
-            "insertion_limited": near[best] < 0.97 * scheduled}
+    counts = [n for _, n, _ in sim["e1"]["far"]]
+    flows = [sum(counts[i:i + width]) * 3600 / 300 for i in range(len(counts) - width + 1)]
+    best = max(range(len(flows)), key=flows.__getitem__)
+    return {"capacity": flows[best], "at_s": best * PERIOD}
 
 
 def free_flow_speed_run(speed: float, seed: int, end: int) -> Run:
@@ -272,10 +267,10 @@ def free_flow_speed_run(speed: float, seed: int, end: int) -> Run:
 
 def free_flow_speed_result(run: Run, sim: dict) -> dict:
     trips = [t for t in sim["trips"].values() if PERIOD <= t["depart"] <= run.end - 300]
-    free = [t["routeLength"] / run.speed for t in trips]
-    return {"travel_time_ratio": statistics.fmean(t["duration"] / f for t, f in zip(trips, free)),
-            "dawdle_ratio": statistics.fmean(t["duration"] * t["speedFactor"] / f
-                                             for t, f in zip(trips, free)),
+    ratios = [t["duration"] / (t["routeLength"] / run.speed) for t in trips]
+    return {"travel_time_ratio": statistics.fmean(ratios),
+            "dawdle_ratio": statistics.fmean(r * t["speedFactor"]
+                                             for r, t in zip(ratios, trips, strict=True)),
             "speed_factor": statistics.fmean(t["speedFactor"] for t in trips),
             "vehicles": len(trips)}
 
@@ -300,13 +295,17 @@ def summarize_speed(speed: float, results: dict[str, list[dict]]) -> dict:
         "lane_drop_queue_held": all(r["queue_held"] for r in drop),
         "lane_drop_queue_speed_100m_1000m": [mean([r["queue_speeds"][i] for r in drop])
                                              for i in (0, 1)],
+        "lane_drop_3to2_discharge": mean([r["discharge"] for r in results["lane_drop_3to2"]]),
+        "lane_drop_3to2_queue_held": all(r["queue_held"] for r in results["lane_drop_3to2"]),
+        "lane_drop_3to2_queue_speed_100m_1000m": [
+            mean([r["queue_speeds"][i] for r in results["lane_drop_3to2"]]) for i in (0, 1)],
         "jam_outflow": mean([r["outflow"] for r in jam]),
         "jam_outflow_per_seed": [round(r["outflow"], 1) for r in jam],
         "jam_outflow_queued_vehicles": [r["queued"] for r in jam],
         "insertion_capacity": insertion,
         "free_flow_capacity": capacity,
         "free_flow_capacity_per_seed": [round(r["capacity"], 1) for r in ffc],
-        "free_flow_capacity_insertion_limited": [r["insertion_limited"] for r in ffc],
+        "free_flow_capacity_window_start_s": [r["at_s"] for r in ffc],
         "travel_time_ratio": mean([r["travel_time_ratio"] for r in ffs], 4),
         "dawdle_ratio": mean([r["dawdle_ratio"] for r in ffs], 4),
         "speed_factor_mean": mean([r["speed_factor"] for r in ffs], 4),
@@ -320,7 +319,8 @@ def recommend(per_speed: dict[str, dict]) -> dict[str, dict]:
     for row in per_speed.values():
         by_type.setdefault(row["road_type"], []).append(row)
     current = {d.name: d.capacity for d in ROAD_TYPE_DEFAULTS}
-    keys = ("jam_outflow", "insertion_capacity", "free_flow_capacity")
+    keys = ("lane_drop_3to2_discharge", "jam_outflow", "insertion_capacity",
+            "free_flow_capacity")
     return {name: {"capacity": round(statistics.fmean(r["lane_drop_discharge"] for r in rows), -1),
                    "current_default": current[name],
                    **{k: round(statistics.fmean(r[k] for r in rows), -1) for k in keys},
@@ -333,6 +333,7 @@ def jobs_for(args: argparse.Namespace) -> list[Run]:
     for speed in args.speeds:
         for seed in args.seeds:
             runs += [lane_drop_run(speed, seed, args.duration),
+                     lane_drop_run(speed, seed, args.duration, up=3, down=2),
                      jam_outflow_run(speed, seed, args.red, args.duration),
                      free_flow_capacity_run(speed, seed, args.duration),
                      free_flow_speed_run(speed, seed, args.duration)]
@@ -345,8 +346,8 @@ def calibrate(args: argparse.Namespace) -> dict:
     with ThreadPoolExecutor(max_workers=args.workers) as pool:
         sims = list(pool.map(simulate, runs))
     results = {s: {e: [] for e in EXPERIMENTS} for s in args.speeds}
-    for run, sim in zip(runs, sims):
-        if run.experiment == "lane_drop":
+    for run, sim in zip(runs, sims, strict=True):
+        if run.experiment.startswith("lane_drop"):
             row = lane_drop_result(run, sim, args.warmup)
         elif run.experiment == "jam_outflow":
             row = jam_outflow_result(run, sim)

@@ -5,9 +5,15 @@ all lanes) has critical density kc = Q / v and backward wave speed w = Q / (kj -
 
 Per-lane capacity and jam density come from the scenario's ``[links.ID]`` table when given,
 else from :data:`ROAD_TYPE_DEFAULTS`, chosen by the link's speed limit. The defaults were
-calibrated against SUMO 1.28's default car (Krauss, tau 1 s, length 5 m, minGap 2.5 m) with
-``benchmarks/calibrate_ctm.py``: the saturated queue discharge flow of a lane downstream of a
-standing queue, and 1 / (length + minGap) for the jam density.
+calibrated against SUMO 1.28's default car (Krauss, tau 1 s, sigma 0.5, length 5 m, minGap
+2.5 m) with ``benchmarks/calibrate_ctm.py`` (3 seeds): the queue discharge flow of the lane
+downstream of a 2->1 zipper lane drop with a standing queue (the bottleneck type of the bundled
+networks), and 1 / (length + minGap) for the jam density.
+
+Free-flow speed: SUMO's drivers dawdle (Krauss sigma), which costs an almost constant
+:data:`DAWDLE_SPEED_LOSS` below the speed limit (measured: travel times 4 % above length / limit
+at 30 m/s, 9 % at 10 m/s), so the model's free-flow speed is ``limit - DAWDLE_SPEED_LOSS`` unless
+the scenario gives ``free_flow_speed``.
 """
 
 from __future__ import annotations
@@ -35,10 +41,13 @@ class RoadTypeDefaults:
 
 #: Road types by speed limit, fastest first (see module docstring for the calibration).
 ROAD_TYPE_DEFAULTS: tuple[RoadTypeDefaults, ...] = (
-    RoadTypeDefaults("motorway", 25.0, 1790.0, 133.3),
-    RoadTypeDefaults("arterial", 15.0, 1720.0, 133.3),
-    RoadTypeDefaults("local", 0.0, 1560.0, 133.3),
+    RoadTypeDefaults("motorway", 25.0, 1760.0, 133.3),
+    RoadTypeDefaults("arterial", 15.0, 1710.0, 133.3),
+    RoadTypeDefaults("local", 0.0, 1550.0, 133.3),
 )
+
+#: m/s lost to Krauss dawdling at free flow (fits 10-30 m/s speed limits to about 1 %).
+DAWDLE_SPEED_LOSS = 0.75
 
 
 def road_type(speed: float) -> RoadTypeDefaults:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from transrl_sumo.ctm.fundamental import LinkFD, mismatch_factors, road_type
+from transrl_sumo.ctm.fundamental import DAWDLE_SPEED_LOSS, LinkFD, mismatch_factors, road_type
 from transrl_sumo.errors import ScenarioError
 from transrl_sumo.scenario.model import Scenario
 
@@ -103,7 +103,7 @@ def link_fundamental_diagram(scenario: Scenario, link: str) -> LinkFD:
     def pick(value: float | None, default: float) -> float:
         return default if value is None else value
 
-    v = pick(params.free_flow_speed if params else None, edge.speed)
+    v = pick(params.free_flow_speed if params else None, edge.speed - DAWDLE_SPEED_LOSS)
     capacity = pick(params.capacity if params else None, defaults.capacity)
     jam = pick(params.jam_density if params else None, defaults.jam_density)
     return LinkFD(v=v, capacity=capacity * edge.lanes / 3600.0,
