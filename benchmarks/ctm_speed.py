@@ -31,7 +31,7 @@ it); UXsim's analyzer counts completed trips only (departure = scheduled time, s
 is included); ``ttt_all_vehicles`` adds unfinished platoons up to the cut-off for a like-for-like
 number.
 
-    python benchmarks/ctm_speed.py [--repeats 15] [--skip-uxsim-dta] [--uxsim-dta-networks two-route]
+    python benchmarks/ctm_speed.py [--repeats 15] [--skip-uxsim-dta] [--ux-deltan 1]
 """
 
 from __future__ import annotations
@@ -282,6 +282,24 @@ def platoon_steps(scenario: Scenario, per_interval: np.ndarray, settings: UXsimS
     return np.repeat(np.arange(steps), np.diff(platoons).astype(np.int64))
 
 
+def add_platoon(W: Any, orig: str, dest: str, step: int, settings: UXsimSettings) -> Any:
+    """One platoon departing at ``step`` (UXsim floors departure times to steps); returns it.
+
+    ``addVehicle(t)`` asks the C++ engine for deltan / DELTAT veh/s over [t, t + DELTAT), i.e.
+    steps int(t / DELTAT) .. int(t / DELTAT + 1) - 1: with t mid-step exactly one step, but
+    (deltan / DELTAT) * DELTAT may round below deltan when DELTAT is not exact in binary (e.g.
+    5.28 s) and create nothing; then ``adddemand`` of deltan + 0.5 vehicles over that step
+    (slower) creates exactly one.
+    """
+    dt = settings.dt
+    try:
+        return W.addVehicle(orig, dest, (step + 0.5) * dt)
+    except IndexError:
+        W.adddemand(orig, dest, (step + 0.5) * dt, (step + 1.5) * dt,
+                    flow=(settings.deltan + 0.5) / dt)
+        return next(reversed(W.VEHICLES.values()))
+
+
 def add_platoons(W: Any, scenario: Scenario, vehicles: np.ndarray,
                  ratios: list[np.ndarray] | None, settings: UXsimSettings) -> None:
     """Platoons per OD and path; with ``ratios`` each one follows its path (enforce_route),
@@ -293,7 +311,7 @@ def add_platoons(W: Any, scenario: Scenario, vehicles: np.ndarray,
         for p in shares:
             flow = vehicles[i] if p is None else vehicles[i] * ratios[i][:, p]
             for step in platoon_steps(scenario, flow, settings):
-                veh = W.addVehicle(orig, dest, float(step * settings.dt))
+                veh = add_platoon(W, orig, dest, int(step), settings)
                 if p is not None:
                     veh.enforce_route(list(od.paths[p]))
 

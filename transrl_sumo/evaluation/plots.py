@@ -1,0 +1,217 @@
+"""Figures of evaluation and training results, written as PNG files.
+
+Figures are built on :class:`matplotlib.figure.Figure` with the Agg canvas, never through
+``pyplot``, so no figure or state outlives a call. Each PNG is saved to a temporary file in
+the target directory and moved into place with ``os.replace``. Data hold TTT in veh·s;
+figures show veh·h.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from transrl_sumo.evaluation.metrics import SECONDS_PER_HOUR
+
+
+@dataclass(frozen=True)
+class PlotStyle:
+    """Size and resolution of the figures.
+
+    Attributes:
+        dpi: dots per inch of the PNG.
+        width_in: width of a one-panel figure, inches.
+        height_in: height of one panel row, inches.
+        max_columns: panels per row when a figure has one panel per group.
+        rolling_window: episodes in the rolling mean of training curves.
+    """
+
+    dpi: int = 120
+    width_in: float = 8.0
+    height_in: float = 4.5
+    max_columns: int = 3
+    rolling_window: int = 20
+
+
+DEFAULT_PLOT_STYLE = PlotStyle()
+
+
+def _new_figure(width_in: float, height_in: float) -> Figure:
+    figure = Figure(figsize=(width_in, height_in), layout="constrained")
+    FigureCanvasAgg(figure)
+    return figure
+
+
+def save_png(figure: Figure, path: Path | str, dpi: int) -> Path:
+    """Save ``figure`` as PNG at ``path`` atomically (same-directory temp file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            figure.savefig(handle, format="png", dpi=dpi)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _ordered_unique(values: pd.Series) -> list:
+    return list(dict.fromkeys(values.tolist()))
+
+
+def plot_ttt_distribution(episodes: pd.DataFrame, path: Path | str, title: str,
+                          group_by: list[str] | None = None,
+                          style: PlotStyle = DEFAULT_PLOT_STYLE) -> Path:
+    """Box plot of episode TTT (veh·h) per policy; one panel per group if ``group_by``.
+
+    Args:
+        episodes: one row per episode with ``policy`` and ``ttt`` (veh·s).
+        path: PNG file to write.
+        title: figure title.
+        group_by: columns identifying experiment groups (e.g. ``["beta"]``), or ``None``.
+        style: figure size and resolution.
+
+    Returns:
+        ``path``. Boxes show quartiles and 1.5 IQR whiskers; the triangle is the mean.
+    """
+    group_cols = list(group_by or [])
+    missing = [col for col in ("policy", "ttt", *group_cols) if col not in episodes.columns]
+    if missing:
+        raise ValueError(f"episodes lack columns {missing}")
+    if episodes.empty:
+        raise ValueError("episodes is empty")
+    if group_cols:
+        groups = [
+            (key if isinstance(key, tuple) else (key,), rows)
+            for key, rows in episodes.groupby(group_cols, sort=False, dropna=False)
+        ]
+    else:
+        groups = [((), episodes)]
+
+    columns = min(len(groups), style.max_columns)
+    rows = math.ceil(len(groups) / columns)
+    width = style.width_in if columns == 1 else style.width_in * 0.6 * columns
+    figure = _new_figure(width, style.height_in * rows)
+    axes = figure.subplots(rows, columns, squeeze=False)
+    for index, (key, group) in enumerate(groups):
+        ax = axes[index // columns][index % columns]
+        policies = _ordered_unique(group["policy"])
+        data = [
+            group.loc[group["policy"] == policy, "ttt"].to_numpy(dtype=float) / SECONDS_PER_HOUR
+            for policy in policies
+        ]
+        ax.boxplot(data, tick_labels=[str(p) for p in policies], showmeans=True)
+        ax.set_ylabel("TTT (veh·h)")
+        ax.set_xlabel("Policy (box: quartiles, ▲: mean)")
+        ax.grid(axis="y", alpha=0.3)
+        if len(policies) > 4:
+            ax.tick_params(axis="x", labelrotation=30)
+        if group_cols:
+            ax.set_title(", ".join(
+                f"{col} = {value}" for col, value in zip(group_cols, key, strict=True)))
+    for index in range(len(groups), rows * columns):
+        axes[index // columns][index % columns].set_visible(False)
+    figure.suptitle(title)
+    return save_png(figure, path, style.dpi)
+
+
+def plot_training_curves(curves: Mapping[str, pd.DataFrame], path: Path | str, title: str,
+                         style: PlotStyle = DEFAULT_PLOT_STYLE) -> Path:
+    """TTT (veh·h) per training episode with its rolling mean, one colour per run.
+
+    Args:
+        curves: run name -> DataFrame with ``episode``, ``ttt`` (veh·s) and optionally
+            ``return``; if any run has ``return``, a second panel shows it.
+        path: PNG file to write.
+        title: figure title.
+        style: size, resolution and ``rolling_window`` (episodes, trailing mean).
+
+    Returns:
+        ``path``. Raw values are drawn faint, the rolling mean solid.
+    """
+    if not curves:
+        raise ValueError("no training curves given")
+    for name, curve in curves.items():
+        missing = [col for col in ("episode", "ttt") if col not in curve.columns]
+        if missing:
+            raise ValueError(f"training curve {name!r} lacks columns {missing}")
+    with_return = any("return" in curve.columns for curve in curves.values())
+    panels = 2 if with_return else 1
+    figure = _new_figure(style.width_in, style.height_in * (1 + 0.6 * (panels - 1)))
+    axes = figure.subplots(panels, 1, sharex=True, squeeze=False)[:, 0]
+    window = f"{style.rolling_window}-episode mean"
+    for index, (name, curve) in enumerate(curves.items()):
+        color = f"C{index % 10}"
+        ordered = curve.sort_values("episode")
+        series = [("ttt", axes[0], 1.0 / SECONDS_PER_HOUR)]
+        if with_return and "return" in ordered.columns:
+            series.append(("return", axes[1], 1.0))
+        for column, ax, scale in series:
+            values = ordered[column].astype(float) * scale
+            rolling = values.rolling(style.rolling_window, min_periods=1).mean()
+            ax.plot(ordered["episode"], values, color=color, alpha=0.25, linewidth=0.8)
+            ax.plot(ordered["episode"], rolling, color=color, linewidth=1.8,
+                    label=f"{name} ({window})")
+    axes[0].set_ylabel("TTT (veh·h)")
+    if with_return:
+        axes[1].set_ylabel("Episode return")
+    axes[-1].set_xlabel("Training episode")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize="small")
+    figure.suptitle(title)
+    return save_png(figure, path, style.dpi)
+
+
+def plot_policy_evolution(ratios: Mapping[str, npt.ArrayLike], path: Path | str, title: str,
+                          interval_s: float = 300, start_min: float = 0.0,
+                          style: PlotStyle = DEFAULT_PLOT_STYLE) -> Path:
+    """Share of the flow sent on the first path in each control interval, as step lines.
+
+    Args:
+        ratios: policy name (e.g. TransRL, SAC, pre-DSO, DSO) -> array ``(intervals,)`` of
+            shares in [0, 1]; value ``k`` holds during ``[k, k + 1) * interval_s``.
+        path: PNG file to write.
+        title: figure title.
+        interval_s: length of a control interval, s.
+        start_min: time of day at the start of interval 0, minutes (0 = simulation start).
+        style: figure size and resolution.
+
+    Returns:
+        ``path``.
+    """
+    if not ratios:
+        raise ValueError("no policies given")
+    if interval_s <= 0:
+        raise ValueError(f"interval_s must be positive, got {interval_s}")
+    figure = _new_figure(style.width_in, style.height_in)
+    ax = figure.subplots()
+    for name, raw in ratios.items():
+        values = np.asarray(raw, dtype=float)
+        if values.ndim != 1 or values.size == 0:
+            raise ValueError(f"ratios of {name!r} must be a non-empty 1-D array, "
+                             f"got shape {values.shape}")
+        if not np.all((values >= 0.0) & (values <= 1.0)):
+            raise ValueError(f"ratios of {name!r} must lie in [0, 1]")
+        edges = start_min + np.arange(values.size + 1) * (interval_s / 60.0)
+        ax.stairs(values, edges, label=str(name), linewidth=1.8, baseline=None)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xlabel("Time of day (min)")
+    ax.set_ylabel("Share of flow on first path")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    ax.set_title(title)
+    return save_png(figure, path, style.dpi)

@@ -1,0 +1,1 @@
+"""Learning: the TransRL algorithm, its teacher, and the PPO / SAC baselines (SB3)."""
