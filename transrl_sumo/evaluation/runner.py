@@ -28,6 +28,8 @@ class EpisodeResult:
         teleports: SUMO teleports.
         end_time: simulated seconds.
         wall_seconds: wall-clock time of the episode, s.
+        first_path_ratio: per interval, the ratio applied to the first path of the first
+            controlled OD (for plots of policy evolution).
     """
 
     policy: str
@@ -41,9 +43,13 @@ class EpisodeResult:
     teleports: int
     end_time: int
     wall_seconds: float
+    first_path_ratio: tuple[float, ...] = ()
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        """The scalar fields (for CSV and JSON output)."""
+        row = asdict(self)
+        row.pop("first_path_ratio")
+        return row
 
 
 def run_episode(env: RoutingEnv, policy: RoutingPolicy, seed: int, episode: int = 0,
@@ -65,7 +71,17 @@ def run_episode(env: RoutingEnv, policy: RoutingPolicy, seed: int, episode: int 
         vehicles=int(info["vehicles"]), arrived=int(info["arrived"]),
         pending_at_end=int(info["pending_at_end"]),
         in_system_at_end=int(info["in_system_at_end"]), teleports=int(info["teleports"]),
-        end_time=int(info["end_time"]), wall_seconds=time.perf_counter() - started)
+        end_time=int(info["end_time"]), wall_seconds=time.perf_counter() - started,
+        first_path_ratio=tuple(first_path_ratios(env, info)))
+
+
+def first_path_ratios(env: RoutingEnv, info: dict) -> list[float]:
+    """Ratio of the first path of the first controlled OD in every interval of an episode."""
+    controlled = env.scenario.controlled_ods
+    if not controlled:
+        return []
+    od = controlled[0].id
+    return [float(r[od][0]) for r in info["ratios_per_interval"]]
 
 
 def run_episodes(env: RoutingEnv, policy: RoutingPolicy, seeds: list[int],

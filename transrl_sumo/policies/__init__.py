@@ -23,6 +23,7 @@ POLICY_SPECS = {
     "ue": "dynamic user equilibrium in SUMO, mean demand (no-control baseline)",
     "ue-ctm": "dynamic user equilibrium on the CTM, mean demand",
     "so-sumo": "system optimum in SUMO, mean demand (pre-DSO with a perfect model)",
+    "PATH/model.zip": "a model trained by `transrl-sumo train`",
 }
 
 
@@ -42,6 +43,10 @@ def make_policy(spec: str, scenario: Scenario,
         return solved_policy(spec, scenario, context)
     if spec == "dso":
         return DSOPolicy(scenario, context)
+    if spec.endswith(".zip"):
+        from transrl_sumo.policies.learned import LearnedPolicy
+
+        return LearnedPolicy(spec, scenario)
     known = ", ".join(POLICY_SPECS)
     raise UsageError(f"unknown policy {spec!r} (known: {known})")
 

@@ -165,6 +165,14 @@ class RoutingEnv(gym.Env):
     def close(self) -> None:
         self.session.close()
 
+    def reward_baseline_state(self) -> dict:
+        """The running arrival means (to save with a trained model)."""
+        return self.reward_baseline.state_dict()
+
+    def load_reward_baseline(self, state: dict) -> None:
+        """Restore :meth:`reward_baseline_state` (e.g. when resuming training)."""
+        self.reward_baseline.load_state_dict(state)
+
     # -- helpers ---------------------------------------------------------------------------------
 
     def _given_counts(self, counts: np.ndarray) -> DemandRealisation:

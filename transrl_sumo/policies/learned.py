@@ -1,0 +1,48 @@
+"""A trained SB3 model (TransRL, SAC or PPO) used as a routing policy."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from transrl_sumo.actions import ActionMap
+from transrl_sumo.errors import UsageError
+from transrl_sumo.scenario.model import Scenario
+
+
+class LearnedPolicy:
+    """Deterministic actions of a saved model (``.../model.zip`` with ``config.json`` beside it,
+    as written by ``transrl-sumo train``)."""
+
+    def __init__(self, path: Path | str, scenario: Scenario) -> None:
+        from transrl_sumo.rl.baselines import ALGORITHMS
+
+        path = Path(path)
+        config_file = path.parent / "config.json"
+        if not path.is_file():
+            raise UsageError(f"{path}: no such model file")
+        if not config_file.is_file():
+            raise UsageError(f"{config_file}: missing (a model needs the config.json written "
+                             "by `transrl-sumo train` next to it)")
+        config = json.loads(config_file.read_text())
+        algo = config["train"]["algo"]
+        self.name = config.get("label", algo)
+        try:
+            self.model: Any = ALGORITHMS[algo].load(path, device="cpu")
+        except Exception as exc:  # corrupt zip, wrong format
+            raise UsageError(f"{path}: cannot load {algo} model ({exc})") from None
+        self.action_map = ActionMap(scenario.controlled_ods)
+        if self.model.observation_space.shape[0] != 1 + 2 * len(scenario.observed_links) or \
+                self.model.action_space.shape[0] != self.action_map.size:
+            raise UsageError(f"{path}: model was trained for another scenario "
+                             f"({config.get('scenario')})")
+
+    def reset(self, scenario: Scenario, info: dict[str, Any]) -> None:
+        pass
+
+    def ratios(self, interval: int, observation: np.ndarray) -> list[np.ndarray]:
+        action, _ = self.model.predict(observation, deterministic=True)
+        return self.action_map.to_ratios(action)

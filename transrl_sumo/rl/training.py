@@ -1,0 +1,260 @@
+"""Training a learner on the SUMO environment: workers, checkpoints, resume, episode log.
+
+``train(scenario, TrainConfig(...), out_dir)`` writes into ``out_dir``:
+
+* ``config.json`` — the exact configuration (and hyperparameters) of the run;
+* ``teacher.pt`` / ``teacher.json`` — TransRL's teacher with its imitation MSE;
+* ``episodes.csv`` — one row per training episode: episode, seed, return, ttt (veh·s), arrived,
+  vehicles, wall_seconds; after training, ``ue_ttt`` and ``worse_than_ue`` (the episode's TTT
+  above the no-control UE's on the same demand and SUMO seed: training-time reliability);
+* ``model.zip``, ``reward_baseline.json`` (the env-owned running means, one per worker);
+* ``checkpoints/`` — the last checkpoint (model, replay buffer, reward baselines, progress),
+  written every ``checkpoint_episodes`` episodes; ``resume=True`` continues from it. A SUMO
+  worker that dies mid-run (the vector env raises EOFError / BrokenPipeError) is recovered
+  the same way, up to ``max_restarts`` times, so the run is not lost.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from stable_baselines3.common.callbacks import BaseCallback
+
+from transrl_sumo.io import atomic_write_text
+from transrl_sumo.policies import AssignmentContext, make_policy
+from transrl_sumo.rl.baselines import ALGORITHMS, AlgorithmChoice, make_model
+from transrl_sumo.rl.teacher import (
+    TeacherConfig,
+    collect_imitation_data,
+    fit_teacher,
+    load_teacher,
+    save_teacher,
+)
+from transrl_sumo.rl.vec_env import make_vec_env
+from transrl_sumo.scenario.registry import scenario_directory, resolve_scenario
+from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
+
+WORKER_FAILURES = (EOFError, BrokenPipeError, ConnectionResetError)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run.
+
+    Attributes:
+        algo: ``transrl``, ``sac`` or ``ppo``.
+        episodes: training episodes (all workers together).
+        sigma: TransRL's unreliability parameter; alpha: its KL temperature (or "auto").
+        beta: demand variation during training.
+        seed: seeds workers (seed + i), the learner and the teacher.
+        n_envs: parallel SUMO workers.
+        mismatch: CTM mismatch range of the teacher's pre-DSO model.
+        teacher_policy: the model policy imitated by the teacher.
+        checkpoint_episodes: checkpoint period.
+        ue_check: compare every training episode with UE on the same seed afterwards.
+        sumo_iterations: MSA iterations of the SUMO UE used by ``ue_check``.
+    """
+
+    algo: str = "transrl"
+    episodes: int = 50
+    sigma: float = 0.1
+    alpha: float | str = 0.1
+    beta: float = 0.1
+    seed: int = 0
+    n_envs: int = 1
+    mismatch: tuple[float, float] | None = None
+    teacher_policy: str = "pre-dso"
+    teacher: TeacherConfig = field(default_factory=TeacherConfig)
+    checkpoint_episodes: int = 10
+    ue_check: bool = True
+    sumo_iterations: int = 30
+    max_restarts: int = 3
+
+    def __post_init__(self) -> None:
+        from transrl_sumo.errors import UsageError
+
+        if self.algo not in ALGORITHMS:
+            raise UsageError(f"--algo must be one of {', '.join(ALGORITHMS)}, got {self.algo!r}")
+        if self.episodes < 1 or self.n_envs < 1:
+            raise UsageError("--episodes and --n-envs must be at least 1")
+
+    @property
+    def label(self) -> str:
+        """Policy name in tables: ``transrl(sigma=0.1)``, ``sac``, ``ppo``."""
+        return f"transrl(sigma={self.sigma:g})" if self.algo == "transrl" else self.algo
+
+
+class EpisodeLog(BaseCallback):
+    """Records finished episodes, writes episodes.csv, checkpoints, drives a progress bar."""
+
+    def __init__(self, out_dir: Path, rows: list[dict], checkpoint: Callable[[], None],
+                 checkpoint_episodes: int, progress: Callable[[int], None] | None) -> None:
+        super().__init__()
+        self.out_dir = out_dir
+        self.rows = rows
+        self.checkpoint = checkpoint
+        self.checkpoint_episodes = checkpoint_episodes
+        self.progress = progress
+        self._returns: np.ndarray | None = None
+        self._started: np.ndarray | None = None
+
+    def _on_step(self) -> bool:
+        n = self.training_env.num_envs
+        if self._returns is None:
+            self._returns = np.zeros(n)
+            self._started = np.full(n, time.perf_counter())
+        self._returns += np.asarray(self.locals["rewards"], dtype=float)
+        for i, (done, info) in enumerate(zip(self.locals["dones"], self.locals["infos"],
+                                             strict=True)):
+            if not done:
+                continue
+            now = time.perf_counter()
+            self.rows.append({
+                "episode": len(self.rows), "seed": int(info["episode_seed"]),
+                "return": float(self._returns[i]), "ttt": float(info["ttt"]),
+                "arrived": int(info["arrived"]), "vehicles": int(info["vehicles"]),
+                "wall_seconds": now - float(self._started[i])})
+            self._returns[i] = 0.0
+            self._started[i] = now
+            write_episodes(self.out_dir, self.rows)
+            if self.progress is not None:
+                self.progress(len(self.rows))
+            if len(self.rows) % self.checkpoint_episodes == 0:
+                self.checkpoint()
+        return True
+
+
+def write_episodes(out_dir: Path, rows: list[dict]) -> None:
+    atomic_write_text(out_dir / "episodes.csv", pd.DataFrame(rows).to_csv(index=False))
+
+
+def build_teacher(scenario_dir: Path, config: TrainConfig, out_dir: Path) -> Any:
+    """Imitate the model policy in SUMO (in this process) and save the teacher."""
+    scenario = resolve_scenario(scenario_dir)
+    context = AssignmentContext(mismatch=config.mismatch, mismatch_seed=config.seed)
+    policy = make_policy(config.teacher_policy, scenario, context)
+    env = RoutingEnv(scenario, EnvConfig(beta=config.beta))
+    try:
+        teacher_config = replace(config.teacher, sigma=config.sigma, seed=config.seed)
+        data = collect_imitation_data(env, policy, teacher_config)
+    finally:
+        env.close()
+    teacher, mse = fit_teacher(data, env.action_space.low, env.action_space.high,
+                               teacher_config)
+    save_teacher(teacher, out_dir / "teacher.pt", mse, teacher_config, config.teacher_policy)
+    return teacher
+
+
+def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
+          resume: bool = False, progress: Callable[[int], None] | None = None) -> pd.DataFrame:
+    """Train (or resume) a run; returns the episodes table."""
+    out_dir = Path(out_dir)
+    scenario_dir = scenario_directory(network)
+    scenario = resolve_scenario(scenario_dir)
+    steps_per_episode = scenario.timing.intervals
+    checkpoints = out_dir / "checkpoints"
+    state_file = checkpoints / "state.json"
+    if resume and not state_file.exists():
+        resume = False  # nothing to resume: start fresh
+    out_dir.mkdir(parents=True, exist_ok=True)
+    choice = AlgorithmChoice(algo=config.algo,
+                             alpha=config.alpha if config.algo == "transrl" else "auto")
+    atomic_write_text(out_dir / "config.json", json.dumps({
+        "network": str(scenario_dir), "scenario": scenario.name, "label": config.label,
+        "train": asdict(config), "algorithm": asdict(choice)}, indent=2, default=str))
+
+    teacher = None
+    if config.algo == "transrl":
+        teacher = (load_teacher(out_dir / "teacher.pt") if resume
+                   and (out_dir / "teacher.pt").exists()
+                   else build_teacher(scenario_dir, config, out_dir))
+
+    rows: list[dict] = []
+    total_steps = config.episodes * steps_per_episode
+    restarts = 0
+    while True:
+        if resume:
+            state = json.loads(state_file.read_text())
+            rows = pd.read_csv(out_dir / "episodes.csv").to_dict("records")[:state["episodes"]]
+        vec = make_vec_env(scenario_dir, config.n_envs, EnvConfig(beta=config.beta),
+                           seed=config.seed + len(rows))
+        try:
+            if resume:
+                model = ALGORITHMS[config.algo].load(checkpoints / "model.zip", env=vec,
+                                                     device="cpu")
+                if (checkpoints / "replay_buffer.pkl").exists():
+                    model.load_replay_buffer(checkpoints / "replay_buffer.pkl")
+                baselines = pickle.loads((checkpoints / "reward_baselines.pkl").read_bytes())
+                for i, state_i in enumerate(baselines[:vec.num_envs]):
+                    vec.env_method("load_reward_baseline", state_i, indices=[i])
+            else:
+                model = make_model(choice, vec, steps_per_episode, config.seed, teacher,
+                                   tensorboard_log=str(out_dir / "tensorboard"))
+
+            def checkpoint(model: Any = model, vec: Any = vec) -> None:
+                save_checkpoint(model, vec, checkpoints, len(rows))
+
+            callback = EpisodeLog(out_dir, rows, checkpoint, config.checkpoint_episodes,
+                                  progress)
+            remaining = max(total_steps - model.num_timesteps, 0)
+            if remaining > 0:
+                model.learn(remaining, callback=callback, reset_num_timesteps=not resume,
+                            tb_log_name=config.algo)
+            model.save(out_dir / "model.zip")
+            atomic_write_text(out_dir / "reward_baseline.json",
+                              json.dumps(vec.env_method("reward_baseline_state")))
+            break
+        except WORKER_FAILURES:
+            restarts += 1
+            if restarts > config.max_restarts or not state_file.exists():
+                raise
+            resume = True
+        finally:
+            vec.close()
+    episodes = pd.DataFrame(rows)
+    if config.ue_check and len(episodes):
+        episodes = add_ue_comparison(scenario_dir, episodes, config)
+    write_episodes(out_dir, episodes.to_dict("records"))
+    return episodes
+
+
+def save_checkpoint(model: Any, vec: Any, checkpoints: Path, episodes: int) -> None:
+    """Model, replay buffer, reward baselines and progress, each written atomically."""
+    checkpoints.mkdir(parents=True, exist_ok=True)
+    model.save(checkpoints / "model.tmp.zip")
+    (checkpoints / "model.tmp.zip").replace(checkpoints / "model.zip")
+    if hasattr(model, "save_replay_buffer"):
+        model.save_replay_buffer(checkpoints / "replay_buffer.tmp.pkl")
+        (checkpoints / "replay_buffer.tmp.pkl").replace(checkpoints / "replay_buffer.pkl")
+    baselines = vec.env_method("reward_baseline_state")
+    tmp = checkpoints / "reward_baselines.tmp.pkl"
+    tmp.write_bytes(pickle.dumps(baselines))
+    tmp.replace(checkpoints / "reward_baselines.pkl")
+    atomic_write_text(checkpoints / "state.json", json.dumps(
+        {"episodes": episodes, "timesteps": int(model.num_timesteps)}))
+
+
+def add_ue_comparison(scenario_dir: Path, episodes: pd.DataFrame,
+                      config: TrainConfig) -> pd.DataFrame:
+    """Run the UE policy on every training seed; add ``ue_ttt`` and ``worse_than_ue``."""
+    from transrl_sumo.evaluation.runner import run_episode
+
+    scenario = resolve_scenario(scenario_dir)
+    ue = make_policy("ue", scenario, AssignmentContext(sumo_iterations=config.sumo_iterations))
+    env = RoutingEnv(scenario, EnvConfig(beta=config.beta))
+    try:
+        ue_ttt = [run_episode(env, ue, int(seed)).ttt for seed in episodes["seed"]]
+    finally:
+        env.close()
+    episodes = episodes.copy()
+    episodes["ue_ttt"] = ue_ttt
+    episodes["worse_than_ue"] = episodes["ttt"] > episodes["ue_ttt"]
+    return episodes
