@@ -130,6 +130,89 @@ def cmd_solve(args: argparse.Namespace) -> None:
               "convergence.csv")
 
 
+def _counter(total: int, label: str, unit: str):
+    """(update(done), close()) of a tqdm bar on a terminal; no-ops otherwise."""
+    bar = None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, desc=label, unit=unit, file=sys.stderr, leave=False)
+
+    def update(done: int) -> None:
+        if bar is not None:
+            bar.n = done
+            bar.refresh()
+
+    def close() -> None:
+        if bar is not None:
+            bar.close()
+
+    return update, close
+
+
+def cmd_train(args: argparse.Namespace) -> None:
+    from transrl_sumo.assignment import parse_mismatch
+    from transrl_sumo.rl.training import TrainConfig, train
+
+    alpha = args.alpha if args.alpha == "auto" else _float(args.alpha, "--alpha")
+    config = TrainConfig(algo=args.algo, episodes=args.episodes, sigma=args.sigma, alpha=alpha,
+                         beta=args.beta, seed=args.seed, n_envs=args.n_envs,
+                         mismatch=parse_mismatch(args.mismatch),
+                         checkpoint_episodes=args.checkpoint_every,
+                         ue_check=not args.no_ue_check, sumo_iterations=args.ue_iterations)
+    update, close = _counter(args.episodes, f"train {config.label}", "ep")
+    try:
+        episodes = train(args.network, config, args.out, resume=args.resume, progress=update)
+    finally:
+        close()
+    summary = {"label": config.label, "episodes": len(episodes), "out": args.out,
+               "mean_ttt_last_10": float(episodes["ttt"].tail(10).mean()),
+               "mean_wall_seconds_per_episode": float(episodes["wall_seconds"].mean())}
+    if "worse_than_ue" in episodes:
+        summary["share_worse_than_ue"] = float(episodes["worse_than_ue"].mean())
+    print(json.dumps(summary))
+
+
+def cmd_evaluate(args: argparse.Namespace) -> None:
+    from transrl_sumo.evaluation.evaluate import EvaluationConfig, evaluate
+
+    policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
+    if not policies:
+        raise _usage("--policies needs at least one policy")
+    if args.episodes < 1 or args.workers < 1:
+        raise _usage("--episodes and --workers must be at least 1")
+    config = EvaluationConfig(policies=policies, episodes=args.episodes, seed=args.seed,
+                              beta=args.beta, incidents=tuple(args.incident),
+                              workers=args.workers, context=_assignment_context(args))
+    update, close = _counter(len(policies) * args.episodes, "evaluate", "ep")
+    try:
+        evaluate(args.network, config, args.out, progress=update)
+    finally:
+        close()
+    from pathlib import Path
+
+    print((Path(args.out) / "summary.md").read_text())
+
+
+def cmd_reproduce(args: argparse.Namespace) -> None:
+    from transrl_sumo.reproduce import reproduce
+
+    update, close = _counter(1, f"reproduce {args.network} ({args.budget})", "stage")
+    try:
+        report = reproduce(args.network, args.budget, args.out, workers=args.workers,
+                           log=lambda message: print(message, file=sys.stderr, flush=True))
+    finally:
+        close()
+    print(report.read_text())
+
+
+def _float(text: str, option: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise _usage(f"{option} must be a number or 'auto', got {text!r}") from None
+
+
 def _demand_seed(text: str) -> int | None:
     if text == "mean":
         return None
@@ -190,6 +273,47 @@ def build_parser() -> argparse.ArgumentParser:
     solve.add_argument("--out", required=True, help="directory for ratios.csv, convergence.csv")
     solve.add_argument("--json", action="store_true", help="print one JSON summary")
     solve.set_defaults(func=cmd_solve)
+
+    train = commands.add_parser("train", help="train TransRL, SAC or PPO on a network")
+    train.add_argument("network", help="bundled network name or scenario directory")
+    train.add_argument("--algo", choices=["transrl", "sac", "ppo"], required=True)
+    train.add_argument("--episodes", type=int, required=True)
+    train.add_argument("--sigma", type=float, default=0.1,
+                       help="TransRL unreliability parameter (teacher covariance diagonal)")
+    train.add_argument("--alpha", default="0.1", help="TransRL KL temperature or 'auto'")
+    train.add_argument("--beta", type=float, default=0.1)
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--n-envs", type=int, default=2, help="parallel SUMO workers")
+    train.add_argument("--mismatch", default=None, metavar="LOW:HIGH",
+                       help="CTM mismatch of the teacher's pre-DSO model")
+    train.add_argument("--checkpoint-every", type=int, default=10, metavar="EPISODES")
+    train.add_argument("--ue-iterations", type=int, default=30,
+                       help="MSA iterations of the SUMO UE used for the reliability check")
+    train.add_argument("--no-ue-check", action="store_true",
+                       help="skip comparing training episodes with UE")
+    train.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    train.add_argument("--out", required=True)
+    train.set_defaults(func=cmd_train)
+
+    evaluate = commands.add_parser("evaluate", help="compare policies on common random demand")
+    evaluate.add_argument("network", help="bundled network name or scenario directory")
+    evaluate.add_argument("--policies", required=True,
+                          help="comma-separated, e.g. ue,pre-dso,dso,runs/transrl/model.zip")
+    evaluate.add_argument("--episodes", type=int, default=100)
+    evaluate.add_argument("--seed", type=int, default=1000, help="seed of the first episode")
+    evaluate.add_argument("--beta", type=float, default=0.1)
+    evaluate.add_argument("--incident", action="append", default=[], metavar="NAME")
+    evaluate.add_argument("--workers", type=int, default=2)
+    _add_mismatch(evaluate, "CTM mismatch for pre-dso and dso")
+    evaluate.add_argument("--out", required=True)
+    evaluate.set_defaults(func=cmd_evaluate)
+
+    reproduce = commands.add_parser("reproduce", help="run the whole study for a network")
+    reproduce.add_argument("network", choices=["two-route", "corridor"])
+    reproduce.add_argument("--budget", choices=["smoke", "small", "paper"], default="small")
+    reproduce.add_argument("--workers", type=int, default=2)
+    reproduce.add_argument("--out", default=None, help="default: runs/reproduce-NETWORK-BUDGET")
+    reproduce.set_defaults(func=cmd_reproduce)
     return parser
 
 

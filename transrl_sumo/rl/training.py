@@ -39,7 +39,7 @@ from transrl_sumo.rl.teacher import (
     save_teacher,
 )
 from transrl_sumo.rl.vec_env import make_vec_env
-from transrl_sumo.scenario.registry import scenario_directory, resolve_scenario
+from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
 
 WORKER_FAILURES = (EOFError, BrokenPipeError, ConnectionResetError)
@@ -199,7 +199,7 @@ def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
                 model = make_model(choice, vec, steps_per_episode, config.seed, teacher,
                                    tensorboard_log=str(out_dir / "tensorboard"))
 
-            def checkpoint(model: Any = model, vec: Any = vec) -> None:
+            def checkpoint(model: Any = model, vec: Any = vec, rows: list = rows) -> None:
                 save_checkpoint(model, vec, checkpoints, len(rows))
 
             callback = EpisodeLog(out_dir, rows, checkpoint, config.checkpoint_episodes,
@@ -213,12 +213,15 @@ def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
                               json.dumps(vec.env_method("reward_baseline_state")))
             break
         except WORKER_FAILURES:
+            # a SUMO worker died: continue from the last checkpoint (or start over if none)
             restarts += 1
-            if restarts > config.max_restarts or not state_file.exists():
+            if restarts > config.max_restarts:
                 raise
-            resume = True
+            resume = state_file.exists()
+            if not resume:
+                rows = []
         finally:
-            vec.close()
+            close_quietly(vec)
     episodes = pd.DataFrame(rows)
     if config.ue_check and len(episodes):
         episodes = add_ue_comparison(scenario_dir, episodes, config)
@@ -226,15 +229,25 @@ def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
     return episodes
 
 
+def close_quietly(vec: Any) -> None:
+    """Close a vector env even if one of its workers is already dead."""
+    try:
+        vec.close()
+    except (*WORKER_FAILURES, OSError):
+        for process in getattr(vec, "processes", []):
+            process.kill()
+
+
 def save_checkpoint(model: Any, vec: Any, checkpoints: Path, episodes: int) -> None:
-    """Model, replay buffer, reward baselines and progress, each written atomically."""
+    """Model, replay buffer, reward baselines and progress, each written atomically; the
+    progress file is written last, so a checkpoint interrupted half-way is never used."""
     checkpoints.mkdir(parents=True, exist_ok=True)
+    baselines = vec.env_method("reward_baseline_state")  # first: fails if a worker died
     model.save(checkpoints / "model.tmp.zip")
     (checkpoints / "model.tmp.zip").replace(checkpoints / "model.zip")
     if hasattr(model, "save_replay_buffer"):
         model.save_replay_buffer(checkpoints / "replay_buffer.tmp.pkl")
         (checkpoints / "replay_buffer.tmp.pkl").replace(checkpoints / "replay_buffer.pkl")
-    baselines = vec.env_method("reward_baseline_state")
     tmp = checkpoints / "reward_baselines.tmp.pkl"
     tmp.write_bytes(pickle.dumps(baselines))
     tmp.replace(checkpoints / "reward_baselines.pkl")
@@ -244,16 +257,32 @@ def save_checkpoint(model: Any, vec: Any, checkpoints: Path, episodes: int) -> N
 
 def add_ue_comparison(scenario_dir: Path, episodes: pd.DataFrame,
                       config: TrainConfig) -> pd.DataFrame:
-    """Run the UE policy on every training seed; add ``ue_ttt`` and ``worse_than_ue``."""
+    """Run the UE policy on every training seed; add ``ue_ttt`` and ``worse_than_ue``.
+
+    UE's TTT for a seed does not depend on the learner, and runs with the same seed see the
+    same training seeds, so results are kept in a cache shared by all runs (keyed by scenario
+    content, beta and the UE solve) and each seed is simulated once.
+    """
     from transrl_sumo.evaluation.runner import run_episode
+    from transrl_sumo.scenario.build import cache_root
+    from transrl_sumo.scenario.fingerprint import scenario_fingerprint
 
     scenario = resolve_scenario(scenario_dir)
-    ue = make_policy("ue", scenario, AssignmentContext(sumo_iterations=config.sumo_iterations))
-    env = RoutingEnv(scenario, EnvConfig(beta=config.beta))
-    try:
-        ue_ttt = [run_episode(env, ue, int(seed)).ttt for seed in episodes["seed"]]
-    finally:
-        env.close()
+    key = f"{scenario_fingerprint(scenario)}-beta{config.beta:g}-ue{config.sumo_iterations}"
+    cache_file = cache_root() / "ue_episodes" / f"{key}.json"
+    known = json.loads(cache_file.read_text()) if cache_file.exists() else {}
+    missing = [int(s) for s in episodes["seed"] if str(int(s)) not in known]
+    if missing:
+        ue = make_policy("ue", scenario,
+                         AssignmentContext(sumo_iterations=config.sumo_iterations))
+        env = RoutingEnv(scenario, EnvConfig(beta=config.beta))
+        try:
+            for seed in dict.fromkeys(missing):
+                known[str(seed)] = run_episode(env, ue, seed).ttt
+        finally:
+            env.close()
+        atomic_write_text(cache_file, json.dumps(known))
+    ue_ttt = [known[str(int(seed))] for seed in episodes["seed"]]
     episodes = episodes.copy()
     episodes["ue_ttt"] = ue_ttt
     episodes["worse_than_ue"] = episodes["ttt"] > episodes["ue_ttt"]
