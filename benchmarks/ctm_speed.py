@@ -50,7 +50,6 @@ import time
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -61,12 +60,13 @@ from transrl_sumo.demand import realise_demand
 from transrl_sumo.dta import CTMLoader, SolverConfig, solve
 from transrl_sumo.scenario import resolve_scenario
 from transrl_sumo.scenario.model import (
-    Edge,
-    LinkModelParams,
-    ODPair,
-    RoadNetwork,
     Scenario,
-    Timing,
+)
+from transrl_sumo.scenario.synthetic import (
+    ANALYTIC_DEMAND,
+    ANALYTIC_TTT_SO,
+    ANALYTIC_TTT_UE,
+    analytic_two_route,
 )
 
 #: Fixed path split per bundled network (per OD, in scenario order).
@@ -75,17 +75,6 @@ FIXED_SPLITS: dict[str, list[list[float]]] = {
     "corridor": [[0.8, 0.2, 0.0], [0.5, 0.5, 0.0, 0.0]],
 }
 
-#: The analytic two-route case of tests/test_dta.py: (id, from, to, length m, speed m/s, lanes,
-#: capacity veh/h/lane); route 1 has a 1-lane bottleneck (1800 veh/h), route 2 is 200 s slower.
-ANALYTIC_LINKS = [("o", "n0", "n1", 500.0, 25.0, 2, 1800.0),
-                  ("r1a", "n1", "n2", 1500.0, 25.0, 2, 1800.0),
-                  ("r1b", "n2", "n3", 500.0, 25.0, 1, 1800.0),
-                  ("r2", "n1", "n3", 2800.0, 10.0, 2, 1800.0),
-                  ("d", "n3", "n4", 500.0, 25.0, 3, 1800.0)]
-ANALYTIC_PATHS = [["o", "r1a", "r1b", "d"], ["o", "r2", "d"]]
-ANALYTIC_DEMAND = [3000.0] * 6 + [0.0] * 2  # veh/h per 300-s interval
-ANALYTIC_TTT_SO = 300_000.0
-ANALYTIC_TTT_UE = 455_000.0
 
 
 @dataclass(frozen=True)
@@ -162,23 +151,8 @@ def mean_vehicles(scenario: Scenario) -> np.ndarray:
 
 
 def analytic_scenario() -> Scenario:
-    """The closed-form two-route network of tests/test_dta.py (same as tests/hand_networks)."""
-    jam = 1000.0 / 7.5
-    by_from: dict[str, list[str]] = {}
-    for link in ANALYTIC_LINKS:
-        by_from.setdefault(link[1], []).append(link[0])
-    edges = {lid: Edge(id=lid, from_node=a, to_node=b, length=length, speed=speed, lanes=lanes,
-                       successors=tuple(sorted(by_from.get(b, []))))
-             for lid, a, b, length, speed, lanes, _ in ANALYTIC_LINKS}
-    params = {lid: LinkModelParams(capacity=cap, jam_density=jam, free_flow_speed=speed)
-              for lid, _, _, _, speed, _, cap in ANALYTIC_LINKS}
-    od = ODPair(id="od", origin="o", destination="d", demand=tuple(ANALYTIC_DEMAND),
-                paths=tuple(tuple(p) for p in ANALYTIC_PATHS), controlled=True,
-                baseline=(1.0, 0.0))
-    return Scenario(name="analytic-two-route", description="", directory=Path("analytic"),
-                    timing=Timing(interval=300, intervals=len(ANALYTIC_DEMAND), clearance=3600),
-                    reward_scale=1.0, network=RoadNetwork(net_file=Path("none"), edges=edges),
-                    ods=(od,), observed_links=(), link_params=params)
+    """The closed-form two-route case (transrl_sumo.scenario.synthetic)."""
+    return analytic_two_route()
 
 
 def analytic_vehicles() -> np.ndarray:

@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.hand_networks import JAM, hand_scenario
 from transrl_sumo.ctm import CTMConfig, build_ctm, load
 from transrl_sumo.ctm.fundamental import mismatch_factors
 from transrl_sumo.dta.costs import link_travel_times
 from transrl_sumo.dta.ctm_loader import CTMLoader
 from transrl_sumo.errors import ScenarioError
 from transrl_sumo.scenario import resolve_scenario
+from transrl_sumo.scenario.synthetic import JAM_DENSITY as JAM
+from transrl_sumo.scenario.synthetic import synthetic_scenario as hand_scenario
 
 # up: 3000 m, 2 lanes (3600 veh/h); bn: 1 lane (1800 veh/h); down: 2 lanes. All 25 m/s.
 BOTTLENECK = [("up", "a", "b", 3000.0, 25.0, 2, 1800.0),

@@ -5,26 +5,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.hand_networks import hand_scenario
 from transrl_sumo.ctm import CTMConfig
 from transrl_sumo.dta import CTMLoader, SolverConfig, solve
 from transrl_sumo.dta.costs import inverse_curve
 from transrl_sumo.scenario import resolve_scenario
+from transrl_sumo.scenario.synthetic import (
+    ANALYTIC_TTT_SO,
+    ANALYTIC_TTT_UE,
+    analytic_two_route,
+)
 
-# o (2 lanes) -> route 1: r1a (2 lanes, 1500 m, queue storage) + r1b (1 lane, 500 m: the
-# bottleneck, mu1 = 1800 veh/h), route 2: r2 (2 lanes, 2800 m at 10 m/s) -> d (3 lanes).
-ANALYTIC = [("o", "n0", "n1", 500.0, 25.0, 2, 1800.0),
-            ("r1a", "n1", "n2", 1500.0, 25.0, 2, 1800.0),
-            ("r1b", "n2", "n3", 500.0, 25.0, 1, 1800.0),
-            ("r2", "n1", "n3", 2800.0, 10.0, 2, 1800.0),
-            ("d", "n3", "n4", 500.0, 25.0, 3, 1800.0)]
-PATHS = [["o", "r1a", "r1b", "d"], ["o", "r2", "d"]]
 LAMBDA, MU1, DELTA, H, T = 3000 / 3600, 1800 / 3600, 200.0, 1800.0, 300.0
 T1 = (500 + 1500 + 500 + 500) / 25.0  # 120 s
 
 
 def _analytic():
-    scenario = hand_scenario(ANALYTIC, PATHS, [3000.0] * 6 + [0.0] * 2, interval=300)
+    scenario = analytic_two_route()
     vehicles = np.array([[LAMBDA * T] * 6 + [0.0] * 2])
     return scenario, vehicles
 
@@ -49,7 +45,7 @@ def test_closed_form_two_route_ue_and_so() -> None:
     ue = solve(loader, vehicles, SolverConfig(method="due", max_iterations=150))
     ttt_so = 1500 * T1 + (LAMBDA - MU1) * H * DELTA
     ttt_ue = 1500 * T1 + LAMBDA * T * DELTA / 2 + LAMBDA * (H - T) * DELTA
-    assert (ttt_so, ttt_ue) == (300_000.0, 455_000.0)
+    assert (ttt_so, ttt_ue) == (ANALYTIC_TTT_SO, ANALYTIC_TTT_UE)
     assert so.ttt == pytest.approx(ttt_so, rel=0.01)
     assert ue.ttt == pytest.approx(ttt_ue, rel=0.01)
 

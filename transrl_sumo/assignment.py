@@ -19,7 +19,7 @@ import numpy as np
 from transrl_sumo.ctm import CTMConfig
 from transrl_sumo.demand import realise_demand
 from transrl_sumo.dta import CTMLoader, SolverConfig, solve
-from transrl_sumo.dta.msa import Iteration
+from transrl_sumo.dta.msa import BestIterate, Iteration
 from transrl_sumo.errors import UsageError
 from transrl_sumo.io import atomic_write_text
 from transrl_sumo.scenario.build import cache_root
@@ -66,7 +66,7 @@ class AssignmentSpec:
 
 
 @dataclass(frozen=True)
-class AssignmentResult:
+class AssignmentResult(BestIterate):
     """Ratios per OD (intervals x paths) and the convergence history of a solve."""
 
     spec: AssignmentSpec
@@ -75,14 +75,6 @@ class AssignmentResult:
     best_iteration: int
     seconds: float
     from_cache: bool
-
-    @property
-    def ttt(self) -> float:
-        return self.history[self.best_iteration].ttt
-
-    @property
-    def gap(self) -> float:
-        return self.history[self.best_iteration].gap
 
 
 def parse_mismatch(text: str | None) -> tuple[float, float] | None:

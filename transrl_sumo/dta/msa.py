@@ -61,8 +61,23 @@ class Iteration:
     seconds: float
 
 
+class BestIterate:
+    """TTT and relative gap of the returned iterate (for results holding a history)."""
+
+    history: tuple[Iteration, ...]
+    best_iteration: int
+
+    @property
+    def ttt(self) -> float:
+        return self.history[self.best_iteration].ttt
+
+    @property
+    def gap(self) -> float:
+        return self.history[self.best_iteration].gap
+
+
 @dataclass(frozen=True)
-class Solution:
+class Solution(BestIterate):
     """Result of a solve.
 
     Attributes:
@@ -81,14 +96,6 @@ class Solution:
     best_iteration: int
     seconds: float
     converged: bool
-
-    @property
-    def ttt(self) -> float:
-        return self.history[self.best_iteration].ttt
-
-    @property
-    def gap(self) -> float:
-        return self.history[self.best_iteration].gap
 
 
 def free_flow_all_or_nothing(scenario: Scenario) -> list[np.ndarray]:

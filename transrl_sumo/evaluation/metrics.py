@@ -171,6 +171,15 @@ def _policy_row(ttt_veh_h: np.ndarray, reference_veh_h: np.ndarray | None,
     return row
 
 
+def split_groups(episodes: pd.DataFrame,
+                 group_cols: list[str]) -> list[tuple[tuple, pd.DataFrame]]:
+    """(key tuple, rows) per experiment group in order of appearance; one group if none."""
+    if not group_cols:
+        return [((), episodes)]
+    return [(key if isinstance(key, tuple) else (key,), rows)
+            for key, rows in episodes.groupby(group_cols, sort=False, dropna=False)]
+
+
 def summarise_policies(episodes: pd.DataFrame, reference: str = "ue", share: float = 0.1,
                        group_by: list[str] | None = None) -> pd.DataFrame:
     """One row per (group, policy): mean, SD, CVaR and CTTRaR of TTT, in veh·h.
@@ -201,13 +210,7 @@ def summarise_policies(episodes: pd.DataFrame, reference: str = "ue", share: flo
         raise ValueError("episodes is empty")
     tail_count(1, share)  # validates share
 
-    if group_cols:
-        groups = [
-            (key if isinstance(key, tuple) else (key,), rows)
-            for key, rows in episodes.groupby(group_cols, sort=False, dropna=False)
-        ]
-    else:
-        groups = [((), episodes)]
+    groups = split_groups(episodes, group_cols)
 
     rows: list[dict[str, object]] = []
     for key, group in groups:

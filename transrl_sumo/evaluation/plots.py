@@ -21,7 +21,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from transrl_sumo.evaluation.metrics import SECONDS_PER_HOUR
+from transrl_sumo.evaluation.metrics import SECONDS_PER_HOUR, split_groups
 
 
 @dataclass(frozen=True)
@@ -93,13 +93,7 @@ def plot_ttt_distribution(episodes: pd.DataFrame, path: Path | str, title: str,
         raise ValueError(f"episodes lack columns {missing}")
     if episodes.empty:
         raise ValueError("episodes is empty")
-    if group_cols:
-        groups = [
-            (key if isinstance(key, tuple) else (key,), rows)
-            for key, rows in episodes.groupby(group_cols, sort=False, dropna=False)
-        ]
-    else:
-        groups = [((), episodes)]
+    groups = split_groups(episodes, group_cols)
 
     columns = min(len(groups), style.max_columns)
     rows = math.ceil(len(groups) / columns)
