@@ -61,6 +61,9 @@ _WORKER = _Worker()  # one per worker process (holds its libsumo simulation)
 
 
 def _init_worker(network: str, config: EvaluationConfig) -> None:
+    import torch as th
+
+    th.set_num_threads(1)  # tiny policy networks; the worker's time is SUMO's
     scenario = resolve_scenario(network)
     _WORKER.env = RoutingEnv(scenario, EnvConfig(beta=config.beta, incidents=config.incidents))
     _WORKER.policies = {spec: make_policy(spec, scenario, config.context)

@@ -61,6 +61,9 @@ class TrainConfig:
         checkpoint_episodes: checkpoint period.
         ue_check: compare every training episode with UE on the same seed afterwards.
         sumo_iterations: MSA iterations of the SUMO UE used by ``ue_check``.
+        torch_threads: intra-op threads of the learner. 1 by default: with (64, 64) networks
+            more threads only contend with the SUMO workers (measured: 48 ms per SAC update
+            step with the default threads vs 10 ms with one, on 2 busy cores).
     """
 
     algo: str = "transrl"
@@ -77,6 +80,7 @@ class TrainConfig:
     ue_check: bool = True
     sumo_iterations: int = 30
     max_restarts: int = 3
+    torch_threads: int = 1
 
     def __post_init__(self) -> None:
         from transrl_sumo.errors import UsageError
@@ -156,6 +160,9 @@ def build_teacher(scenario_dir: Path, config: TrainConfig, out_dir: Path) -> Any
 def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
           resume: bool = False, progress: Callable[[int], None] | None = None) -> pd.DataFrame:
     """Train (or resume) a run; returns the episodes table."""
+    import torch as th
+
+    th.set_num_threads(config.torch_threads)
     out_dir = Path(out_dir)
     scenario_dir = scenario_directory(network)
     scenario = resolve_scenario(scenario_dir)
