@@ -143,3 +143,32 @@ def test_bad_inputs_give_clear_errors() -> None:
         build_ctm(hand_scenario(zero, [["up", "bn", "down"]], [1000.0]))
     with pytest.raises(ScenarioError, match="'up' does not end where 'down' starts"):
         build_ctm(hand_scenario(BOTTLENECK, [["up", "down"]], [1000.0]))
+
+
+def _with_drop(scenario, link: str, discharge: float):
+    import dataclasses
+
+    params = dict(scenario.link_params)
+    params[link] = dataclasses.replace(params[link], discharge_capacity=discharge)
+    return dataclasses.replace(scenario, link_params=params)
+
+
+@pytest.mark.parametrize("demand", [2000.0, 2700.0])
+def test_capacity_drop_bottleneck(demand: float) -> None:
+    """'bn' carries 2150 veh/h in free flow but discharges 1780 veh/h from a queue.
+    Demand 2000 veh/h (below 2150) passes without delay; demand 2700 veh/h breaks it down, and
+    the queue then empties at mu_d = 1780 veh/h: delay = lambda H^2 (lambda / mu_d - 1) / 2."""
+    links = [("up", "a", "b", 3000.0, 25.0, 2, 1800.0), ("bn", "b", "c", 1000.0, 25.0, 1, 2150.0),
+             ("down", "c", "d", 500.0, 25.0, 2, 1800.0)]
+    scenario = _with_drop(hand_scenario(links, [["up", "bn", "down"]], [demand] * 3 + [0.0] * 3),
+                          "bn", 1780.0)
+    network = build_ctm(scenario, CTMConfig(dt=5.0))
+    vehicles = np.array([[demand * 300 / 3600] * 3 + [0.0] * 3])
+    result = load(network, vehicles, [np.ones((6, 1))])
+    lam, mu_d = demand / 3600, 1780.0 / 3600
+    free_flow = lam * H * 4500.0 / 25.0
+    if demand < 2150:
+        assert result.ttt == pytest.approx(free_flow, rel=0.005)
+    else:
+        delay = lam * H**2 * (lam / mu_d - 1) / 2
+        assert result.ttt == pytest.approx(free_flow + delay, rel=0.02)

@@ -59,6 +59,8 @@ def test_k_shortest_paths_are_ordered_by_free_flow_time(make_scenario) -> None:
     ({"links = ": 'links = ["a", "ghost"]'}, "observe.links[1]: unknown edge 'ghost'"),
     ({"[links__a]": "[links.ghost]"}, "links.ghost: unknown edge 'ghost'"),
     ({"capacity": "capacity = 0.0"}, "links.a.capacity must be positive"),
+    ({"capacity": "capacity = 1800.0\ndischarge_capacity = 1900.0"},
+     "links.a: discharge_capacity (1900) must not exceed capacity (1800)"),
     ({"lanes_closed": "lanes_closed = 2"}, "lanes_closed must be less than the 2 lane(s)"),
     ({"end = ": "end = 10"}, "end (10 s) must be after start (30 s)"),
     ({"name": 'nmae = "typo"'}, "unknown key 'nmae'"),

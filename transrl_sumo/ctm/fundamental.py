@@ -66,11 +66,14 @@ class LinkFD:
         v: free-flow speed, m/s.
         capacity: veh/s.
         jam_density: veh/m.
+        discharge: veh/s admitted while the upstream cell is congested (capacity drop);
+            None = no drop.
     """
 
     v: float
     capacity: float
     jam_density: float
+    discharge: float | None = None
 
     @property
     def critical_density(self) -> float:

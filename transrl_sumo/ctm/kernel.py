@@ -5,6 +5,7 @@ State ``n[c, p]``: vehicles of path p in cell c (origin queues are cells too). E
 1. departures of the step join their origin queue;
 2. sending ``S_c`` and receiving ``R_c`` of every cell from its total occupancy;
 3. within-link boundaries: ``y = min(S_up, R_down)``; every node: the general node model
+   (receiving capped by a link's discharge capacity while an incoming cell is congested)
    (:func:`~transrl_sumo.ctm.node_model.general_node_flows`) with turning fractions given by the
    path composition of each incoming cell and priorities equal to incoming capacities;
 4. each boundary flow is split over paths by their occupancy share of the upstream cell, which
@@ -22,7 +23,7 @@ from transrl_sumo.ctm.node_model import EPS, general_node_flows
 
 @njit(cache=True)
 def run_ctm(departures, path_queue, cell_send, cell_recv, cell_capacity, cell_storage,
-            internal_up, internal_down, node_in_ptr, node_in, node_out_ptr, node_out, turn_out,
+            cell_critical, cell_discharge, internal_up, internal_down, node_in_ptr, node_in, node_out_ptr, node_out, turn_out,
             link_first_cell, link_last_cell, incident_first, incident_last, incident_start,
             incident_end, incident_factor, n_steps, record_cells):
     """Simulate ``n_steps`` steps (or fewer, once the network is empty after the last departure).
@@ -114,9 +115,17 @@ def run_ctm(departures, path_queue, cell_send, cell_recv, cell_capacity, cell_st
             turning = np.zeros((n_in, n_out))
             priority = np.empty(n_in)
             node_receiving = np.empty(n_out)
+            upstream_congested = False
+            for ii in range(n_in):
+                ci = node_in[i0 + ii]
+                if total[ci] > cell_critical[ci]:
+                    upstream_congested = True
             for jj in range(n_out):
                 cj = node_out[j0 + jj]
                 node_receiving[jj] = np.inf if cj < 0 else receiving[cj]
+                # capacity drop: a queue upstream is discharged at the lower rate
+                if cj >= 0 and upstream_congested and cell_discharge[cj] < node_receiving[jj]:
+                    node_receiving[jj] = cell_discharge[cj]
             any_demand = False
             for ii in range(n_in):
                 ci = node_in[i0 + ii]

@@ -73,7 +73,8 @@ def load(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndarray],
     n_steps = int(np.ceil(network.scenario.timing.cutoff / dt))
     entered, exited, arrived, steps, occupancy = run_ctm(
         departures, network.path_queue, network.cell_send, network.cell_recv,
-        network.cell_capacity, network.cell_storage, network.internal_up,
+        network.cell_capacity, network.cell_storage, network.cell_critical,
+        network.cell_discharge, network.internal_up,
         network.internal_down, network.node_in_ptr, network.node_in, network.node_out_ptr,
         network.node_out, network.turn_out, network.link_first_cell, network.link_last_cell,
         network.incident_first, network.incident_last, network.incident_start,

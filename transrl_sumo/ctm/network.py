@@ -7,6 +7,11 @@ the exact ratios ``v dt / L`` and ``w dt / L``:
 
     S = min(v dt / L * n, Q dt),   R = min(Q dt, w dt / L * (kj L - n)).
 
+Capacity drop (optional, per link): the first cell of a link with a ``discharge_capacity``
+admits at most that many vehicles per step while an incoming cell at its upstream node is
+congested (above critical density) — SUMO's lane drops carry more in free flow than they
+discharge from a standing queue.
+
 Origins are point queues (one per origin link, with unlimited storage) that feed the first
 cell of their link through the upstream node, so an insertion backlog is counted as in SUMO.
 Destinations are sinks attached to the downstream node of the destination link.
@@ -63,6 +68,8 @@ class CTMNetwork:
     cell_recv: np.ndarray  # (C + O,) w dt / L (0 for queues)
     cell_capacity: np.ndarray  # (C + O,) veh per step
     cell_storage: np.ndarray  # (C + O,) veh (inf for queues)
+    cell_critical: np.ndarray  # (C + O,) veh at critical density (inf for queues)
+    cell_discharge: np.ndarray  # (C + O,) veh per step admitted while upstream is congested
     internal_up: np.ndarray  # (M,) upstream cell of each within-link boundary
     internal_down: np.ndarray  # (M,)
     node_in_ptr: np.ndarray  # (K + 1,) CSR into node_in
@@ -106,8 +113,10 @@ def link_fundamental_diagram(scenario: Scenario, link: str) -> LinkFD:
     v = pick(params.free_flow_speed if params else None, edge.speed - DAWDLE_SPEED_LOSS)
     capacity = pick(params.capacity if params else None, defaults.capacity)
     jam = pick(params.jam_density if params else None, defaults.jam_density)
+    drop = params.discharge_capacity if params else None
     return LinkFD(v=v, capacity=capacity * edge.lanes / 3600.0,
-                  jam_density=jam * edge.lanes / 1000.0)
+                  jam_density=jam * edge.lanes / 1000.0,
+                  discharge=None if drop is None else min(drop, capacity) * edge.lanes / 3600.0)
 
 
 def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork:
@@ -132,7 +141,8 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
     fds = [link_fundamental_diagram(scenario, link) for link in used]
     if config.mismatch is not None:
         factors = mismatch_factors(len(used), *config.mismatch, seed=config.mismatch_seed)
-        fds = [LinkFD(v=fd.v * f[0], capacity=fd.capacity * f[1], jam_density=fd.jam_density)
+        fds = [LinkFD(v=fd.v * f[0], capacity=fd.capacity * f[1], jam_density=fd.jam_density,
+                      discharge=None if fd.discharge is None else fd.discharge * f[1])
                for fd, f in zip(fds, factors, strict=True)]
 
     cells_per_link = []
@@ -157,7 +167,7 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
     first = np.cumsum([0] + cells_per_link[:-1]).astype(np.int64)
     last = first + np.array(cells_per_link, dtype=np.int64) - 1
     n_road = int(sum(cells_per_link))
-    send, recv, cap, storage = [], [], [], []
+    send, recv, cap, storage, critical, discharge = [], [], [], [], [], []
     internal_up, internal_down = [], []
     for link, fd, n, c0 in zip(used, fds, cells_per_link, first, strict=True):
         cell_length = scenario.network.edges[link].length / n
@@ -165,6 +175,9 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
         recv += [fd.w * dt / cell_length] * n
         cap += [fd.capacity * dt] * n
         storage += [fd.jam_density * cell_length] * n
+        critical += [fd.critical_density * cell_length] * n
+        first_cap = fd.capacity if fd.discharge is None else fd.discharge
+        discharge += [first_cap * dt] + [fd.capacity * dt] * (n - 1)
         internal_up += list(range(c0, c0 + n - 1))
         internal_down += list(range(c0 + 1, c0 + n))
 
@@ -176,6 +189,8 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
         recv.append(0.0)
         cap.append(fds[link_index[origin]].capacity * dt)
         storage.append(np.inf)
+        critical.append(np.inf)
+        discharge.append(fds[link_index[origin]].capacity * dt)
 
     nodes = sorted({edges[link].from_node for link in used} | {edges[link].to_node
                                                                for link in used})
@@ -235,7 +250,8 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
         link_last_cell=np.concatenate([last, queue_cells]),
         link_free_flow_time=np.array(fft + [0.0] * len(origins)),
         cell_send=np.array(send), cell_recv=np.array(recv), cell_capacity=np.array(cap),
-        cell_storage=np.array(storage),
+        cell_storage=np.array(storage), cell_critical=np.array(critical),
+        cell_discharge=np.array(discharge),
         internal_up=np.array(internal_up, dtype=np.int64),
         internal_down=np.array(internal_down, dtype=np.int64),
         node_in_ptr=in_ptr, node_in=in_cells, node_out_ptr=out_ptr, node_out=out_cells,

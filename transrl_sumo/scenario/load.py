@@ -32,7 +32,7 @@ _REWARD_KEYS = {"scale"}
 _OD_KEYS = {"id", "origin", "destination", "demand", "paths", "k", "max_overlap",
             "controlled", "baseline"}
 _OBSERVE_KEYS = {"links"}
-_LINK_KEYS = {"capacity", "jam_density", "free_flow_speed"}
+_LINK_KEYS = {"capacity", "jam_density", "free_flow_speed", "discharge_capacity"}
 _INCIDENT_KEYS = {"id", "link", "start", "end", "lanes_closed", "speed"}
 
 
@@ -173,6 +173,10 @@ def load_scenario(directory: Path | str) -> Scenario:
         link_params[link] = LinkModelParams(
             **{k: reader.number(k, None, positive=True) if reader.has(k) else None
                for k in sorted(_LINK_KEYS)})
+        drop, cap = link_params[link].discharge_capacity, link_params[link].capacity
+        if drop is not None and cap is not None and drop > cap:
+            reader.fail(f"links.{link}: discharge_capacity ({drop:g}) must not exceed capacity "
+                        f"({cap:g})")
 
     incident_tables = top.raw("incident", [])
     if not isinstance(incident_tables, list):

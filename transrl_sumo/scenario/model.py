@@ -87,14 +87,17 @@ class LinkModelParams:
     """Optional per-link parameters for the physics model (CTM); None = use defaults.
 
     Attributes:
-        capacity: veh/h/lane.
+        capacity: veh/h/lane (the most the link carries in free flow).
         jam_density: veh/km/lane.
         free_flow_speed: m/s.
+        discharge_capacity: veh/h/lane entering the link while a queue stands upstream of it
+            (a capacity drop; None = no drop).
     """
 
     capacity: float | None = None
     jam_density: float | None = None
     free_flow_speed: float | None = None
+    discharge_capacity: float | None = None
 
 
 @dataclass(frozen=True)
