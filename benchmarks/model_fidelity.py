@@ -63,7 +63,8 @@ def fidelity(name: str, seeds: int, dt: float) -> list[dict]:
     scenario = resolve_scenario(name)
     loader = CTMLoader(scenario, CTMConfig(dt=dt))
     vehicles = realise_demand(scenario, 0.0, None).counts.astype(float)
-    cases = {"shortest": shortest(scenario), "good-split": constant(scenario, GOOD_SPLITS[scenario.name])}
+    cases = {"shortest": shortest(scenario),
+             "good-split": constant(scenario, GOOD_SPLITS[scenario.name])}
     for method in ("due", "so"):
         cases[f"ctm-{method}"] = solve(loader, vehicles,
                                        SolverConfig(method=method, max_iterations=100)).ratios

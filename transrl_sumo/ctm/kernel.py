@@ -23,7 +23,8 @@ from transrl_sumo.ctm.node_model import EPS, general_node_flows
 
 @njit(cache=True)
 def run_ctm(departures, path_queue, cell_send, cell_recv, cell_capacity, cell_storage,
-            cell_critical, cell_discharge, internal_up, internal_down, node_in_ptr, node_in, node_out_ptr, node_out, turn_out,
+            cell_critical, cell_discharge, internal_up, internal_down, node_in_ptr, node_in,
+            node_out_ptr, node_out, turn_out,
             link_first_cell, link_last_cell, incident_first, incident_last, incident_start,
             incident_end, incident_factor, n_steps, record_cells):
     """Simulate ``n_steps`` steps (or fewer, once the network is empty after the last departure).
