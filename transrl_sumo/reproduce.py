@@ -100,8 +100,11 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
             timings[f"train {run.label} beta={beta:g}"] = seconds
             models.append(str(run_dir / "model.zip"))
             curves[f"{run.label}, beta={beta:g}"] = episodes
+            teacher_file = run_dir / "teacher.json"
+            mse = (json.loads(teacher_file.read_text())["imitation_mse"]
+                   if teacher_file.exists() else None)
             train_rows.append({"beta": beta, "run": run.label, "episodes": len(episodes),
-                               "seconds": seconds,
+                               "seconds": seconds, "teacher_mse": mse,
                                "wall_s_per_episode": episodes["wall_seconds"].mean(),
                                "share_worse_than_ue": episodes.get("worse_than_ue",
                                                                    pd.Series(dtype=float)).mean()})
