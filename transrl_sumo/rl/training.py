@@ -92,8 +92,12 @@ class TrainConfig:
 
     @property
     def label(self) -> str:
-        """Policy name in tables: ``transrl(sigma=0.1)``, ``sac``, ``ppo``."""
-        return f"transrl(sigma={self.sigma:g})" if self.algo == "transrl" else self.algo
+        """Policy name in tables: ``transrl(sigma=0.1)`` (``,alpha=...`` unless the default),
+        ``sac``, ``ppo``."""
+        if self.algo != "transrl":
+            return self.algo
+        alpha = "" if self.alpha == TrainConfig.alpha else f",alpha={self.alpha}"
+        return f"transrl(sigma={self.sigma:g}{alpha})"
 
 
 class EpisodeLog(BaseCallback):
