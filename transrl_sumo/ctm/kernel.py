@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from transrl_sumo.ctm.node_model import EPS, general_node_flows
+from transrl_sumo.ctm.node_model import EPS, node_flows_into
 
 
 @njit(cache=True)
@@ -63,6 +63,19 @@ def run_ctm(departures, path_queue, cell_send, cell_recv, cell_capacity, cell_st
     for link in range(n_links):
         starts_link[link_first_cell[link]] = link
         ends_link[link_last_cell[link]] = link
+    # node work arrays, sized for the largest node and reused (views) at every node and step
+    max_in, max_out = 1, 1
+    for k in range(n_nodes):
+        max_in = max(max_in, node_in_ptr[k + 1] - node_in_ptr[k])
+        max_out = max(max_out, node_out_ptr[k + 1] - node_out_ptr[k])
+    sending_buf = np.zeros(max_in)
+    priority_buf = np.zeros(max_in)
+    active_buf = np.zeros(max_in, dtype=np.bool_)
+    receiving_buf = np.zeros(max_out)
+    supply_buf = np.zeros(max_out)
+    turning_buf = np.zeros((max_in, max_out))
+    flows_buf = np.zeros((max_in, max_out))
+    demand_buf = np.zeros((max_in, max_out))
     step = 0
     for step in range(n_steps):
         entered[step + 1] = entered[step]
@@ -112,10 +125,13 @@ def run_ctm(departures, path_queue, cell_send, cell_recv, cell_capacity, cell_st
             i0, i1 = node_in_ptr[k], node_in_ptr[k + 1]
             j0, j1 = node_out_ptr[k], node_out_ptr[k + 1]
             n_in, n_out = i1 - i0, j1 - j0
-            node_sending = np.zeros(n_in)
-            turning = np.zeros((n_in, n_out))
-            priority = np.empty(n_in)
-            node_receiving = np.empty(n_out)
+            node_sending = sending_buf[:n_in]
+            turning = turning_buf[:n_in, :n_out]
+            priority = priority_buf[:n_in]
+            node_receiving = receiving_buf[:n_out]
+            flows = flows_buf[:n_in, :n_out]
+            node_sending[:] = 0.0
+            turning[:, :] = 0.0
             upstream_congested = False
             for ii in range(n_in):
                 ci = node_in[i0 + ii]
@@ -140,10 +156,11 @@ def run_ctm(departures, path_queue, cell_send, cell_recv, cell_capacity, cell_st
             if not any_demand:
                 continue
             if n_in == 1 and n_out == 1:
-                flows = np.empty((1, 1))
                 flows[0, 0] = min(node_sending[0], node_receiving[0])
             else:
-                flows = general_node_flows(node_sending, turning, priority, node_receiving)
+                node_flows_into(node_sending, turning, priority, node_receiving, flows,
+                                demand_buf[:n_in, :n_out], supply_buf[:n_out],
+                                active_buf[:n_in])
             # 4. split every turning flow over the paths making that turn (occupancy shares)
             for ii in range(n_in):
                 ci = node_in[i0 + ii]

@@ -38,14 +38,27 @@ def general_node_flows(sending: np.ndarray, turning: np.ndarray, priority: np.nd
         receiving: R_j, supply of each outgoing link (veh; ``np.inf`` for a sink), shape (J,).
     """
     n_in, n_out = turning.shape
-    flows = np.zeros((n_in, n_out))
-    demand = np.empty((n_in, n_out))
+    flows = np.empty((n_in, n_out))
+    node_flows_into(sending, turning, priority, receiving, flows, np.empty((n_in, n_out)),
+                    np.empty(n_out), np.empty(n_in, dtype=np.bool_))
+    return flows
+
+
+@njit(cache=True)
+def node_flows_into(sending: np.ndarray, turning: np.ndarray, priority: np.ndarray,
+                    receiving: np.ndarray, flows: np.ndarray, demand: np.ndarray,
+                    supply: np.ndarray, active: np.ndarray) -> None:
+    """:func:`general_node_flows` writing into ``flows`` (I, J), with caller-owned work arrays
+    ``demand`` (I, J), ``supply`` (J,) and ``active`` (I,), so the loading loop allocates
+    nothing per node and step."""
+    n_in, n_out = turning.shape
     for i in range(n_in):
         for j in range(n_out):
+            flows[i, j] = 0.0
             demand[i, j] = sending[i] * turning[i, j]
-    supply = receiving.copy()
+    for j in range(n_out):
+        supply[j] = receiving[j]
     # an inflow takes part while it still has demand towards some outflow
-    active = np.zeros(n_in, dtype=np.bool_)
     for i in range(n_in):
         active[i] = sending[i] > EPS
     while True:
@@ -83,4 +96,3 @@ def general_node_flows(sending: np.ndarray, turning: np.ndarray, priority: np.nd
                 for j in range(n_out):
                     flows[i, j] = q * turning[i, j]
                     supply[j] -= flows[i, j]
-    return flows
