@@ -226,7 +226,7 @@ def uxsim_world(scenario: Scenario, settings: UXsimSettings, logging: bool) -> A
     from uxsim import World
 
     edges = scenario.network.edges
-    used = sorted({e for od in scenario.ods for p in od.paths for e in p})
+    used = list(scenario.used_links)
     W = World(cpp=True, name=scenario.name, deltan=settings.deltan,
               reaction_time=settings.reaction_time, tmax=float(scenario.timing.cutoff),
               random_seed=settings.seed, print_mode=0, save_mode=0, show_mode=0,

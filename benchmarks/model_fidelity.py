@@ -20,6 +20,9 @@ import numpy as np
 from transrl_sumo.ctm import CTMConfig
 from transrl_sumo.demand import realise_demand
 from transrl_sumo.dta import CTMLoader, SolverConfig, solve
+from transrl_sumo.dta.msa import free_flow_all_or_nothing
+from transrl_sumo.evaluation.runner import run_episode
+from transrl_sumo.policies import OpenLoopPolicy
 from transrl_sumo.scenario import resolve_scenario
 from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.sumo import EnvConfig, RoutingEnv
@@ -32,38 +35,21 @@ def constant(scenario: Scenario, per_od: list[list[float]]) -> list[np.ndarray]:
     return [np.tile(np.asarray(r, dtype=float), (scenario.timing.intervals, 1)) for r in per_od]
 
 
-def shortest(scenario: Scenario) -> list[np.ndarray]:
-    per_od = []
-    for od in scenario.ods:
-        times = [scenario.network.path_free_flow_time(p) for p in od.paths]
-        per_od.append([1.0 if p == int(np.argmin(times)) else 0.0 for p in range(od.n_paths)])
-    return constant(scenario, per_od)
-
-
 def sumo_ttt(scenario: Scenario, ratios: list[np.ndarray], seeds: int) -> list[float]:
     """TTT (veh·s) in SUMO for mean demand with per-interval ratios, one value per seed."""
+    policy = OpenLoopPolicy("ratios", scenario, ratios)
     env = RoutingEnv(scenario, EnvConfig(beta=0.0))
-    controlled = [i for i, od in enumerate(scenario.ods) if od.controlled]
-    values = []
     try:
-        for seed in range(seeds):
-            env.reset(seed=seed, options={"demand": "mean"})
-            done, k = False, 0
-            while not done:
-                action = env.action_map.to_action([ratios[i][k] for i in controlled])
-                *_, done, _, info = env.step(action)
-                k += 1
-            values.append(float(info["ttt"]))
+        return [run_episode(env, policy, seed, mean_demand=True).ttt for seed in range(seeds)]
     finally:
         env.close()
-    return values
 
 
 def fidelity(name: str, seeds: int, dt: float) -> list[dict]:
     scenario = resolve_scenario(name)
     loader = CTMLoader(scenario, CTMConfig(dt=dt))
     vehicles = realise_demand(scenario, 0.0, None).counts.astype(float)
-    cases = {"shortest": shortest(scenario),
+    cases = {"shortest": free_flow_all_or_nothing(scenario),
              "good-split": constant(scenario, GOOD_SPLITS[scenario.name])}
     for method in ("due", "so"):
         cases[f"ctm-{method}"] = solve(loader, vehicles,

@@ -13,13 +13,26 @@ from collections.abc import Sequence
 from transrl_sumo.errors import TransRLError
 
 
-def _progress(total: int, label: str):
-    """A tqdm bar on stderr when it is a terminal, else None."""
-    if not sys.stderr.isatty():
-        return None
-    from tqdm import tqdm
+def _counter(total: int, label: str, unit: str):
+    """(update(done), close()) of a tqdm bar on a terminal; no-ops otherwise."""
+    bar = None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
 
-    return tqdm(total=total, desc=label, unit="ep", file=sys.stderr, leave=False)
+        bar = tqdm(total=total, desc=label, unit=unit, file=sys.stderr, leave=False)
+
+    def update(done: int, **postfix: str) -> None:
+        if bar is not None:
+            bar.n = done
+            if postfix:
+                bar.set_postfix(**postfix, refresh=False)
+            bar.refresh()
+
+    def close() -> None:
+        if bar is not None:
+            bar.close()
+
+    return update, close
 
 
 def cmd_networks(args: argparse.Namespace) -> None:
@@ -50,14 +63,13 @@ def cmd_simulate(args: argparse.Namespace) -> None:
     sumo = SumoOptions.from_string(args.sumo_args, gui=args.gui)
     env = RoutingEnv(scenario, EnvConfig(beta=args.beta, incidents=tuple(args.incident),
                                          sumo=sumo))
-    bar = _progress(args.episodes, f"simulate {scenario.name}")
+    update, close = _counter(args.episodes, f"simulate {scenario.name}", "ep")
     seeds = [args.seed + i for i in range(args.episodes)]
     results = []
     try:
         for result in run_episodes(env, policy, seeds):
             results.append(result)
-            if bar is not None:
-                bar.update(1)
+            update(len(results))
             if args.json:
                 print(json.dumps(result.as_dict()), flush=True)
             else:
@@ -66,8 +78,7 @@ def cmd_simulate(args: argparse.Namespace) -> None:
                       f"{result.vehicles}  pending {result.pending_at_end}  "
                       f"teleports {result.teleports}  ({result.wall_seconds:.2f} s)", flush=True)
     finally:
-        if bar is not None:
-            bar.close()
+        close()
         env.close()
     if not args.json:
         summary = summarise(results)
@@ -95,24 +106,16 @@ def cmd_solve(args: argparse.Namespace) -> None:
                           mismatch=parse_mismatch(args.mismatch), mismatch_seed=args.seed,
                           demand_seed=demand_seed, beta=args.beta,
                           max_iterations=args.max_iter, dt=args.dt)
-    bar = None
-    if sys.stderr.isatty():
-        from tqdm import tqdm
-
-        bar = tqdm(total=args.max_iter, desc=f"solve {args.method} on {args.model}",
-                   unit="it", file=sys.stderr, leave=False)
+    update, close = _counter(args.max_iter, f"solve {args.method} on {args.model}", "it")
 
     def progress(record) -> None:
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(gap=f"{record.gap:.4f}", ttt_h=f"{record.ttt / 3600:.1f}")
+        update(record.iteration + 1, gap=f"{record.gap:.4f}", ttt_h=f"{record.ttt / 3600:.1f}")
 
     try:
         result = solve_assignment(scenario, spec, use_cache=not args.no_cache,
                                   on_iteration=progress)
     finally:
-        if bar is not None:
-            bar.close()
+        close()
     out = Path(args.out)
     atomic_write_text(out / "ratios.csv", ratios_table(scenario, result.ratios))
     atomic_write_text(out / "convergence.csv", convergence_table(result.history))
@@ -128,26 +131,6 @@ def cmd_solve(args: argparse.Namespace) -> None:
               f"(best {result.best_iteration}), {result.seconds:.1f} s"
               f"{' (cached)' if result.from_cache else ''}; wrote {out}/ratios.csv, "
               "convergence.csv")
-
-
-def _counter(total: int, label: str, unit: str):
-    """(update(done), close()) of a tqdm bar on a terminal; no-ops otherwise."""
-    bar = None
-    if sys.stderr.isatty():
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, desc=label, unit=unit, file=sys.stderr, leave=False)
-
-    def update(done: int) -> None:
-        if bar is not None:
-            bar.n = done
-            bar.refresh()
-
-    def close() -> None:
-        if bar is not None:
-            bar.close()
-
-    return update, close
 
 
 def cmd_train(args: argparse.Namespace) -> None:
@@ -197,12 +180,8 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 def cmd_reproduce(args: argparse.Namespace) -> None:
     from transrl_sumo.reproduce import reproduce
 
-    update, close = _counter(1, f"reproduce {args.network} ({args.budget})", "stage")
-    try:
-        report = reproduce(args.network, args.budget, args.out, workers=args.workers,
-                           log=lambda message: print(message, file=sys.stderr, flush=True))
-    finally:
-        close()
+    report = reproduce(args.network, args.budget, args.out, workers=args.workers,
+                       log=lambda message: print(message, file=sys.stderr, flush=True))
     print(report.read_text())
 
 

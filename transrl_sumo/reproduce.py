@@ -26,7 +26,12 @@ from pathlib import Path
 
 import pandas as pd
 
-from transrl_sumo.evaluation.evaluate import EvaluationConfig, evaluate
+from transrl_sumo.evaluation.evaluate import (
+    EvaluationConfig,
+    evaluate,
+    mean_first_path_ratio,
+    write_episodes_csv,
+)
 from transrl_sumo.evaluation.metrics import summarise_policies
 from transrl_sumo.evaluation.plots import (
     plot_policy_evolution,
@@ -128,17 +133,15 @@ def _report(network: str, budget: Budget, out: Path, episodes: pd.DataFrame,
     summary = summarise_policies(episodes, reference="ue", group_by=["beta"])
     title = f"{network}, budget {budget.name}: TTT on common random demand"
     write_summary(summary, out, title)
-    columns = [c for c in episodes.columns if c != "first_path_ratio"]
-    atomic_write_text(out / "episodes.csv", episodes[columns].to_csv(index=False))
+    write_episodes_csv(episodes, out / "episodes.csv")
     atomic_write_text(out / "training.csv", training.to_csv(index=False))
     plot_ttt_distribution(episodes, out / "ttt.png", title, group_by=["beta"])
     plot_training_curves(curves, out / "training.png", f"{network}: training episodes")
-    first_beta = sorted(episodes["beta"].unique())[len(episodes["beta"].unique()) // 2]
-    chosen = episodes[episodes["beta"] == first_beta]
-    evolution = {p: pd.DataFrame(g["first_path_ratio"].tolist()).mean().to_numpy()
-                 for p, g in chosen.groupby("policy", sort=False)}
-    plot_policy_evolution(evolution, out / "policy_evolution.png",
-                          f"{network}, beta={first_beta:g}: share of the first path")
+    betas = sorted(episodes["beta"].unique())
+    shown_beta = betas[len(betas) // 2]  # the middle beta (0.1 in the paper's settings)
+    plot_policy_evolution(mean_first_path_ratio(episodes[episodes["beta"] == shown_beta]),
+                          out / "policy_evolution.png",
+                          f"{network}, beta={shown_beta:g}: share of the first path")
     eval_rows = episodes.groupby("beta")["wall_seconds"].mean()
     lines = [f"# Reproduction: {network}, budget `{budget.name}`", "",
              summary_markdown(summary, title), "",

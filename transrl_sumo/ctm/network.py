@@ -137,7 +137,7 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
                 if edges[a].to_node != edges[b].from_node:
                     raise ScenarioError(file, f"od {od.id!r} path {p}: link {a!r} does not "
                                         f"end where {b!r} starts (disconnected path)")
-    used = sorted({e for od in scenario.ods for p in od.paths for e in p})
+    used = list(scenario.used_links)
     fds = [link_fundamental_diagram(scenario, link) for link in used]
     if config.mismatch is not None:
         factors = mismatch_factors(len(used), *config.mismatch, seed=config.mismatch_seed)
@@ -182,7 +182,7 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
         internal_down += list(range(c0 + 1, c0 + n))
 
     link_index = {link: i for i, link in enumerate(used)}
-    origins = sorted({od.origin for od in scenario.ods})
+    origins = list(scenario.origin_links)
     queue_cell = {o: n_road + q for q, o in enumerate(origins)}
     for origin in origins:  # insertion limited to the origin link's capacity
         send.append(1.0)

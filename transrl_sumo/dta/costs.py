@@ -73,12 +73,10 @@ def link_marginal_costs(loading: Loading, tau: np.ndarray,
     limit = fft + np.maximum(tolerance.abs_tolerance, tolerance.rel_tolerance * fft)
     congested = tau > limit[None, :]
     mc = tau.copy()
-    # clear[k, l] = first grid time >= times[k] where link l is uncongested (reverse scan)
-    clear = np.empty_like(tau)
-    next_clear = np.full(tau.shape[1], times[-1])
-    for k in range(len(times) - 1, -1, -1):
-        next_clear = np.where(congested[k], next_clear, times[k])
-        clear[k] = next_clear
+    # clear[k, l] = first grid time >= times[k] where link l is uncongested (else the end):
+    # a running minimum, from the end, of the uncongested entry times
+    uncongested_at = np.where(congested, np.inf, times[:, None])
+    clear = np.minimum(np.minimum.accumulate(uncongested_at[::-1], axis=0)[::-1], times[-1])
     queue_cost = fft[None, :] + clear - times[:, None]
     mc[congested] = np.maximum(tau, queue_cost)[congested]
     return mc

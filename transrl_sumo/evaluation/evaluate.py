@@ -104,20 +104,29 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
     return episodes
 
 
+def write_episodes_csv(episodes: pd.DataFrame, path: Path) -> None:
+    """The scalar columns of an episodes table (the per-interval ratios stay out)."""
+    columns = [c for c in episodes.columns if c != "first_path_ratio"]
+    atomic_write_text(path, episodes[columns].to_csv(index=False))
+
+
+def mean_first_path_ratio(episodes: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Per policy, the first-path ratio per interval averaged over its episodes."""
+    return {policy: np.mean(np.stack(group["first_path_ratio"].tolist()), axis=0)
+            for policy, group in episodes.groupby("policy", sort=False)}
+
+
 def write_results(scenario_name: str, episodes: pd.DataFrame, out_dir: Path,
                   config: EvaluationConfig) -> None:
     """episodes.csv, summary.csv/md and the two plots."""
-    columns = [c for c in episodes.columns if c != "first_path_ratio"]
-    atomic_write_text(out_dir / "episodes.csv", episodes[columns].to_csv(index=False))
+    write_episodes_csv(episodes, out_dir / "episodes.csv")
     reference = "ue" if "ue" in set(episodes["policy"]) else str(episodes["policy"].iloc[0])
     summary = summarise_policies(episodes, reference=reference)
     title = (f"{scenario_name}: {config.episodes} episodes per policy, beta = {config.beta:g}"
              + (f", incidents: {', '.join(config.incidents)}" if config.incidents else ""))
     write_summary(summary, out_dir, title)
     plot_ttt_distribution(episodes, out_dir / "ttt.png", title)
-    evolution = {policy: np.mean(np.stack(group["first_path_ratio"].tolist()), axis=0)
-                 for policy, group in episodes.groupby("policy", sort=False)}
-    plot_policy_evolution(evolution, out_dir / "policy_evolution.png",
+    plot_policy_evolution(mean_first_path_ratio(episodes), out_dir / "policy_evolution.png",
                           f"{scenario_name}: share of the first path of the first controlled "
                           "OD (mean over episodes)")
     atomic_write_text(out_dir / "evaluation.json", pd.Series(

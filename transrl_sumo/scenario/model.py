@@ -161,6 +161,16 @@ class Scenario:
     incidents: tuple[Incident, ...] = ()
 
     @property
+    def used_links(self) -> tuple[str, ...]:
+        """Edges on at least one path, sorted: the links of the loading models."""
+        return tuple(sorted({e for od in self.ods for p in od.paths for e in p}))
+
+    @property
+    def origin_links(self) -> tuple[str, ...]:
+        """Origin edges, sorted: one origin queue each in the loading models."""
+        return tuple(sorted({od.origin for od in self.ods}))
+
+    @property
     def controlled_ods(self) -> tuple[ODPair, ...]:
         return tuple(od for od in self.ods if od.controlled)
 

@@ -35,8 +35,8 @@ class SumoLoader:
         self.scenario = scenario
         self.options = options or SumoOptions()
         self.seed = seed
-        used = sorted({e for od in scenario.ods for p in od.paths for e in p})
-        self.origins = sorted({od.origin for od in scenario.ods})
+        used = list(scenario.used_links)
+        self.origins = list(scenario.origin_links)
         self.link_ids = tuple(used)
         self._link_index = {link: i for i, link in enumerate(used)}
         edges = scenario.network.edges
