@@ -21,8 +21,8 @@ from transrl_sumo.ctm import CTMConfig
 from transrl_sumo.demand import realise_demand
 from transrl_sumo.dta import CTMLoader, SolverConfig, solve
 from transrl_sumo.dta.msa import free_flow_all_or_nothing
-from transrl_sumo.evaluation.runner import run_episode
 from transrl_sumo.policies import OpenLoopPolicy
+from transrl_sumo.policies.rollout import run_episode
 from transrl_sumo.scenario import resolve_scenario
 from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.sumo import EnvConfig, RoutingEnv

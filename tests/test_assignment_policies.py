@@ -11,8 +11,8 @@ import pytest
 from tests.conftest import TINY
 from transrl_sumo.assignment import AssignmentSpec, solve_assignment
 from transrl_sumo.cli import main
-from transrl_sumo.evaluation.runner import run_episode
 from transrl_sumo.policies import AssignmentContext, make_policy
+from transrl_sumo.policies.rollout import run_episode
 from transrl_sumo.scenario import load_scenario, resolve_scenario
 from transrl_sumo.sumo import EnvConfig, RoutingEnv
 

@@ -12,8 +12,8 @@ from tests.conftest import TINY, tiny_toml
 from tests.sumo_stats import trip_arrivals, trip_statistics
 from transrl_sumo.demand import departure_times
 from transrl_sumo.errors import SimulationError, UsageError
-from transrl_sumo.evaluation.runner import run_episode
 from transrl_sumo.policies import make_policy
+from transrl_sumo.policies.rollout import run_episode
 from transrl_sumo.scenario import load_scenario
 from transrl_sumo.sumo import EnvConfig, RoutingEnv, SumoOptions, SumoSession
 

@@ -51,15 +51,15 @@ def _assignment_context(args: argparse.Namespace):
 
 
 def cmd_simulate(args: argparse.Namespace) -> None:
-    from transrl_sumo.evaluation.runner import run_episodes, summarise
-    from transrl_sumo.policies import make_policy
+    from transrl_sumo.policies.rollout import run_episodes, summarise
+    from transrl_sumo.rl.learned import policy_from_spec
     from transrl_sumo.scenario import resolve_scenario
     from transrl_sumo.sumo import EnvConfig, RoutingEnv, SumoOptions
 
     if args.episodes < 1:
         raise _usage("--episodes must be at least 1")
     scenario = resolve_scenario(args.network)
-    policy = make_policy(args.policy, scenario, _assignment_context(args))
+    policy = policy_from_spec(args.policy, scenario, _assignment_context(args))
     sumo = SumoOptions.from_string(args.sumo_args, gui=args.gui)
     env = RoutingEnv(scenario, EnvConfig(beta=args.beta, incidents=tuple(args.incident),
                                          sumo=sumo))

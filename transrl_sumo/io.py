@@ -1,23 +1,72 @@
-"""Atomic file output: results are written to a temporary file and renamed into place, so an
-interrupted run never leaves a half-written file and never destroys an earlier complete one."""
+"""Atomic file output and output-location checks.
+
+Results are written to a temporary file in the target's directory and renamed into place
+(``os.replace``), so an interrupted run never leaves a half-written file and never destroys
+an earlier complete one. This is the one place that does it: :func:`atomic_path` for writers
+that want a path (SB3 ``save``, ``torch.save``, ``savefig``, netconvert), and
+:func:`atomic_write_text` / :func:`atomic_write_bytes` for content in memory.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
+
+from transrl_sumo.errors import UsageError
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path | str, suffix: str = "") -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; on success it replaces ``path`` atomically.
+
+    ``suffix`` is given to the temporary file (some writers insist on an extension, e.g.
+    ``.zip`` for SB3 or ``.net.xml`` for netconvert). On any exception the temporary file is
+    removed and ``path`` is left as it was.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or ".tmp",
+                               dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 def atomic_write_text(path: Path | str, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (same-directory temp file + ``os.replace``)."""
+    """Write ``text`` (UTF-8, newlines as given) to ``path`` atomically."""
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as handle:
+        handle.write(text)
+
+
+def atomic_write_bytes(path: Path | str, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def check_output_dir(path: Path | str, option: str = "out") -> Path:
+    """Make sure ``path`` is (or can become) a writable directory, before any work starts.
+
+    Creates the directory if needed. Raises :class:`UsageError` naming ``option`` and the path
+    if it is a file, lies under a file, or cannot be written.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    for parent in (path, *path.parents):
+        if parent.exists() and not parent.is_dir():
+            what = "is a file" if parent == path else f"lies under the file {parent}"
+            raise UsageError(f"{option} {path}: {what}, not a directory")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        path.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=path, prefix=".write-check.", delete=True)
+        probe.close()
+    except OSError as exc:
+        raise UsageError(f"{option} {path}: cannot write there ({exc.strerror or exc})") \
+            from None
+    return path

@@ -20,10 +20,11 @@ import pandas as pd
 
 from transrl_sumo.evaluation.metrics import summarise_policies
 from transrl_sumo.evaluation.plots import plot_policy_evolution, plot_ttt_distribution
-from transrl_sumo.evaluation.runner import run_episode
 from transrl_sumo.evaluation.tables import write_summary
 from transrl_sumo.io import atomic_write_text
-from transrl_sumo.policies import AssignmentContext, make_policy
+from transrl_sumo.policies import AssignmentContext
+from transrl_sumo.policies.rollout import run_episode
+from transrl_sumo.rl.learned import policy_from_spec
 from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
 
@@ -66,7 +67,7 @@ def _init_worker(network: str, config: EvaluationConfig) -> None:
     th.set_num_threads(1)  # tiny policy networks; the worker's time is SUMO's
     scenario = resolve_scenario(network)
     _WORKER.env = RoutingEnv(scenario, EnvConfig(beta=config.beta, incidents=config.incidents))
-    _WORKER.policies = {spec: make_policy(spec, scenario, config.context)
+    _WORKER.policies = {spec: policy_from_spec(spec, scenario, config.context)
                         for spec in config.policies}
 
 
@@ -87,7 +88,7 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
     directory = scenario_directory(network)
     scenario = resolve_scenario(directory)
     for spec in config.policies:  # fail early on bad specs; fill the solution cache
-        make_policy(spec, scenario, config.context)
+        policy_from_spec(spec, scenario, config.context)
     seeds = [config.seed + i for i in range(config.episodes)]
     tasks = [(spec, i, seed) for i, seed in enumerate(seeds) for spec in config.policies]
     context = multiprocessing.get_context("forkserver")

@@ -14,6 +14,11 @@ from transrl_sumo.policies.base import RoutingPolicy
 from transrl_sumo.policies.fixed import ConstantPolicy, constant_policy, shortest_path_policy
 from transrl_sumo.scenario.model import Scenario
 
+
+class UnknownPolicyError(UsageError):
+    """A policy specification no parser of this layer understands."""
+
+
 #: Policy specifications understood by :func:`make_policy`, with a one-line description.
 POLICY_SPECS = {
     "shortest": "everyone on the free-flow shortest path",
@@ -23,13 +28,13 @@ POLICY_SPECS = {
     "ue": "dynamic user equilibrium in SUMO, mean demand (no-control baseline)",
     "ue-ctm": "dynamic user equilibrium on the CTM, mean demand",
     "so-sumo": "system optimum in SUMO, mean demand (pre-DSO with a perfect model)",
-    "PATH/model.zip": "a model trained by `transrl-sumo train`",
 }
 
 
 def make_policy(spec: str, scenario: Scenario,
                 context: AssignmentContext | None = None) -> RoutingPolicy:
-    """Build a policy from its specification.
+    """Build a policy from its specification (trained models are one layer up:
+    :func:`transrl_sumo.rl.learned.policy_from_spec` accepts every spec, ``PATH/model.zip`` too).
 
     Raises:
         UsageError: for an unknown or malformed specification.
@@ -43,14 +48,11 @@ def make_policy(spec: str, scenario: Scenario,
         return solved_policy(spec, scenario, context)
     if spec == "dso":
         return DSOPolicy(scenario, context)
-    if spec.endswith(".zip"):
-        from transrl_sumo.policies.learned import LearnedPolicy
-
-        return LearnedPolicy(spec, scenario)
     known = ", ".join(POLICY_SPECS)
-    raise UsageError(f"unknown policy {spec!r} (known: {known})")
+    raise UnknownPolicyError(f"unknown policy {spec!r} (known: {known})")
 
 
 __all__ = ["POLICY_SPECS", "SOLVED_POLICIES", "AssignmentContext", "ConstantPolicy", "DSOPolicy",
+           "UnknownPolicyError",
            "OpenLoopPolicy", "solved_policy", "RoutingPolicy", "constant_policy", "make_policy",
            "shortest_path_policy"]

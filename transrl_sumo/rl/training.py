@@ -30,6 +30,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from transrl_sumo.io import atomic_write_text
 from transrl_sumo.policies import AssignmentContext, make_policy
+from transrl_sumo.policies.ue_reference import ue_ttt_per_seed
 from transrl_sumo.rl.baselines import ALGORITHMS, AlgorithmChoice, make_model
 from transrl_sumo.rl.teacher import (
     TeacherConfig,
@@ -268,33 +269,10 @@ def save_checkpoint(model: Any, vec: Any, checkpoints: Path, episodes: int) -> N
 
 def add_ue_comparison(scenario_dir: Path, episodes: pd.DataFrame,
                       config: TrainConfig) -> pd.DataFrame:
-    """Run the UE policy on every training seed; add ``ue_ttt`` and ``worse_than_ue``.
-
-    UE's TTT for a seed does not depend on the learner, and runs with the same seed see the
-    same training seeds, so results are kept in a cache shared by all runs (keyed by scenario
-    content, beta and the UE solve) and each seed is simulated once.
-    """
-    from transrl_sumo.evaluation.runner import run_episode
-    from transrl_sumo.scenario.build import cache_root
-    from transrl_sumo.scenario.fingerprint import scenario_fingerprint
-
+    """Add ``ue_ttt`` and ``worse_than_ue``: UE run on every training seed (cached, shared)."""
     scenario = resolve_scenario(scenario_dir)
-    key = f"{scenario_fingerprint(scenario)}-beta{config.beta:g}-ue{config.sumo_iterations}"
-    cache_file = cache_root() / "ue_episodes" / f"{key}.json"
-    known = json.loads(cache_file.read_text()) if cache_file.exists() else {}
-    missing = [int(s) for s in episodes["seed"] if str(int(s)) not in known]
-    if missing:
-        ue = make_policy("ue", scenario,
-                         AssignmentContext(sumo_iterations=config.sumo_iterations))
-        env = RoutingEnv(scenario, EnvConfig(beta=config.beta))
-        try:
-            for seed in dict.fromkeys(missing):
-                known[str(seed)] = run_episode(env, ue, seed).ttt
-        finally:
-            env.close()
-        atomic_write_text(cache_file, json.dumps(known))
-    ue_ttt = [known[str(int(seed))] for seed in episodes["seed"]]
+    ue = ue_ttt_per_seed(scenario, episodes["seed"], config.beta, config.sumo_iterations)
     episodes = episodes.copy()
-    episodes["ue_ttt"] = ue_ttt
+    episodes["ue_ttt"] = [ue[int(seed)] for seed in episodes["seed"]]
     episodes["worse_than_ue"] = episodes["ttt"] > episodes["ue_ttt"]
     return episodes

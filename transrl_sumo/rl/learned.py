@@ -1,4 +1,6 @@
-"""A trained SB3 model (TransRL, SAC or PPO) used as a routing policy."""
+"""A trained SB3 model (TransRL, SAC or PPO) used as a routing policy, and the parser of every
+policy specification (the model-free ones of :mod:`transrl_sumo.policies` plus ``PATH/model.zip``).
+"""
 
 from __future__ import annotations
 
@@ -10,7 +12,34 @@ import numpy as np
 
 from transrl_sumo.actions import ActionMap
 from transrl_sumo.errors import UsageError
+from transrl_sumo.policies import (
+    POLICY_SPECS,
+    AssignmentContext,
+    RoutingPolicy,
+    UnknownPolicyError,
+    make_policy,
+)
+from transrl_sumo.rl.baselines import ALGORITHMS
 from transrl_sumo.scenario.model import Scenario
+
+#: Every policy specification :func:`policy_from_spec` understands.
+ALL_POLICY_SPECS = {**POLICY_SPECS, "PATH/model.zip": "a model trained by `transrl-sumo train`"}
+
+
+def policy_from_spec(spec: str, scenario: Scenario,
+                     context: AssignmentContext | None = None) -> RoutingPolicy:
+    """Any policy: ``PATH/model.zip`` (a trained model) or a spec of :func:`make_policy`.
+
+    Raises:
+        UsageError: for an unknown or malformed specification, or an unusable model file.
+    """
+    if spec.endswith(".zip"):
+        return LearnedPolicy(spec, scenario)
+    try:
+        return make_policy(spec, scenario, context)
+    except UnknownPolicyError:
+        raise UsageError(f"unknown policy {spec!r} (known: {', '.join(ALL_POLICY_SPECS)})") \
+            from None
 
 
 class LearnedPolicy:
@@ -18,8 +47,6 @@ class LearnedPolicy:
     as written by ``transrl-sumo train``)."""
 
     def __init__(self, path: Path | str, scenario: Scenario) -> None:
-        from transrl_sumo.rl.baselines import ALGORITHMS
-
         path = Path(path)
         config_file = path.parent / "config.json"
         if not path.is_file():
