@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import functools
+import hashlib
+
 import numpy as np
 import pytest
 
-from transrl_sumo.ctm import CTMConfig, build_ctm, load
+from tests.conftest import TINY, tiny_toml
+from transrl_sumo.ctm import CTMConfig, CTMNetwork, CTMResult, build_ctm, load
 from transrl_sumo.ctm.fundamental import mismatch_factors
+from transrl_sumo.ctm.network import MAX_LOADING_BYTES, check_network_memory
+from transrl_sumo.demand import realise_demand
 from transrl_sumo.dta.costs import link_travel_times
 from transrl_sumo.dta.ctm_loader import CTMLoader
 from transrl_sumo.errors import ScenarioError
@@ -60,7 +66,7 @@ def test_shockwave_speed_of_the_queue_tail() -> None:
     k2 = kj - q2 / w with w = Q / (kj - Q / v). The tail moves at (q2 - q1) / (k2 - k1)."""
     _, network, result = _bottleneck_run(record=True)
     up = network.link_ids.index("up")
-    first, last = network.link_first_cell[up], network.link_last_cell[up]
+    first, last = network.arrays.links.first_cell[up], network.arrays.links.last_cell[up]
     cell_length = 3000.0 / (last - first + 1)
     density = result.occupancy[:, first:last + 1] / cell_length  # veh/m
     v, q_cap, kj = 25.0, 2 * 1800.0 / 3600, 2 * JAM / 1000
@@ -172,3 +178,194 @@ def test_capacity_drop_bottleneck(demand: float) -> None:
     else:
         delay = lam * H**2 * (lam / mu_d - 1) / 2
         assert result.ttt == pytest.approx(free_flow + delay, rel=0.02)
+
+
+# --- bit-for-bit regression of the loading --------------------------------------------------
+# REFERENCE was recorded with the code before the CTMArrays / build_ctm restructure (commit
+# 286a840): per case, TTT as float.hex, then a digest of the bytes of every loading array
+# (times, entered, exited, departed, arrived, and occupancy where recorded) and a digest of
+# every array of the built network. Any change of a single bit in any of them fails the test.
+
+REFERENCE: dict[str, tuple[str, str, str]] = {
+    "tiny-plain-half":
+        ("0x1.58db150e67d37p+12", "bda5d1dc9a89fa0b", "5c3d6b60723ee093"),  # 5517.692641
+    "tiny-plain-all-a":
+        ("0x1.05d531dec032bp+12", "89dcd1f0e659c537", "5c3d6b60723ee093"),  # 4189.324675
+    "tiny-plain-varying":
+        ("0x1.533eccf7b7137p+12", "5bbf36926e63055b", "5c3d6b60723ee093"),  # 5427.925041
+    "tiny-crash-half":
+        ("0x1.ffd485e5013d2p+12", "29819339a19b0b88", "8e2a0932397a3cc6"),  # 8189.282689
+    "tiny-crash-all-a":
+        ("0x1.05d531dec032bp+12", "89dcd1f0e659c537", "8e2a0932397a3cc6"),  # 4189.324675
+    "tiny-crash-varying":
+        ("0x1.9706c5abecbdcp+12", "080b6f3ad0577357", "8e2a0932397a3cc6"),  # 6512.423260
+    "tiny-mismatch-half":
+        ("0x1.63bbd203be3d9p+12", "b4f975085348831d", "2c3bfc5b566f064c"),  # 5691.738773
+    "tiny-mismatch-all-a":
+        ("0x1.363017557d02dp+12", "f35cddf82d0e5f32", "2c3bfc5b566f064c"),  # 4963.005697
+    "tiny-mismatch-varying":
+        ("0x1.6135857eb196ep+12", "11e9ab502846ddd0", "2c3bfc5b566f064c"),  # 5651.345092
+    "tiny-dt2-half":
+        ("0x1.58db150e6823ep+12", "83e0b73a0c1a9d3d", "9c5f62f33769292e"),  # 5517.692641
+    "tiny-dt2-all-a":
+        ("0x1.05d531dec0b2ep+12", "df68cb586a179d49", "9c5f62f33769292e"),  # 4189.324675
+    "tiny-dt2-varying":
+        ("0x1.533eccf7b75eep+12", "497ca1d4e0ea2ddf", "9c5f62f33769292e"),  # 5427.925041
+    "two-route-plain-fixed":
+        ("0x1.7012a9491a6b6p+17", "c90b4dd2ad2bd581", "2c50054741d4cfe1"),  # 188453.322543
+    "two-route-plain-all-1":
+        ("0x1.2d7498372d050p+18", "c92a7c1e2151ab14", "2c50054741d4cfe1"),  # 308690.378368
+    "two-route-plain-half-random":
+        ("0x1.7cb9321bbe869p+17", "43821cbdc1ef3cd9", "2c50054741d4cfe1"),  # 194930.391472
+    "two-route-plain-varying":
+        ("0x1.9878ceacf8ba5p+17", "e345dbcbe8813b4b", "2c50054741d4cfe1"),  # 209137.614654
+    "two-route-mismatch-fixed":
+        ("0x1.31eb4e3ff22a5p+18", "a1cc9499104bcc41", "92d29308144cad26"),  # 313261.222653
+    "two-route-mismatch-all-1":
+        ("0x1.07351dc7dd00cp+19", "1787443ce7c68b4d", "92d29308144cad26"),  # 539048.930647
+    "two-route-mismatch-half-random":
+        ("0x1.935f4cc282342p+17", "49843084b436b5d3", "92d29308144cad26"),  # 206526.599686
+    "two-route-mismatch-varying":
+        ("0x1.b90955676e136p+17", "281d6c40bdde21ba", "92d29308144cad26"),  # 225810.667219
+    "two-route-dt2-fixed":
+        ("0x1.7036b82ed66bap+17", "82cc2d422c9960bd", "7440642b38f9aedc"),  # 188525.438929
+    "two-route-dt2-all-1":
+        ("0x1.2d93289bd20ccp+18", "22b944bbb0e414e2", "7440642b38f9aedc"),  # 308812.634511
+    "two-route-dt2-half-random":
+        ("0x1.7cb9321bbeaa3p+17", "d65bcda330e03f2d", "7440642b38f9aedc"),  # 194930.391472
+    "two-route-dt2-varying":
+        ("0x1.988823776afa2p+17", "3c02737d91823246", "7440642b38f9aedc"),  # 209168.277082
+    "corridor-plain-fixed":
+        ("0x1.8c7fae47948d0p+19", "3933364ee79616a6", "e12da5d24a8badc2"),  # 812029.446238
+    "corridor-plain-uniform-random":
+        ("0x1.865d387742ceap+23", "62f9e0c422e55364", "e12da5d24a8badc2"),  # 12791452.232932
+    "corridor-plain-varying":
+        ("0x1.af877b4b3432fp+23", "0de7e310885b617b", "e12da5d24a8badc2"),  # 14140349.646883
+    "corridor-mismatch-fixed":
+        ("0x1.e82454e38633bp+19", "84382be2cfb14f6b", "77dfd7c9ead2b7bb"),  # 999714.652774
+    "corridor-mismatch-uniform-random":
+        ("0x1.9bfa6b9486ebcp+23", "2219cda833644830", "77dfd7c9ead2b7bb"),  # 13499701.790092
+    "corridor-mismatch-varying":
+        ("0x1.b9c3a4b9bc032p+23", "63bcb7213a921389", "77dfd7c9ead2b7bb"),  # 14475730.362763
+    "bottleneck":
+        ("0x1.0af7c00000001p+18", "6e737209f5cd2f04", "c39d29a0c2357305"),  # 273375.000000
+}
+
+
+def _digest(array: np.ndarray) -> str:
+    """16 hex digits of SHA-256 over dtype, shape and bytes."""
+    array = np.ascontiguousarray(array)
+    data = str(array.dtype).encode() + str(array.shape).encode() + array.tobytes()
+    return hashlib.sha256(data).hexdigest()[:16]
+
+
+def _combined(arrays: list[np.ndarray]) -> str:
+    """Digest of the digests of ``arrays``, in order."""
+    joined = "".join(_digest(a) for a in arrays).encode()
+    return _digest(np.frombuffer(joined, dtype=np.uint8))
+
+
+def _network_arrays(network: CTMNetwork) -> list[np.ndarray]:
+    """Every numeric array of the network, in the order the reference was recorded in."""
+    a = network.arrays
+    return [*a.cells, a.links.internal_up, a.links.internal_down, *a.nodes, a.paths.turn_out,
+            a.links.first_cell, a.links.last_cell, network.link_free_flow_time, network.path_od,
+            network.path_index, a.paths.queue, *a.incidents, np.concatenate(network.path_links)]
+
+
+def _result_arrays(result: CTMResult) -> list[np.ndarray]:
+    arrays = [result.times, result.entered, result.exited, result.departed, result.arrived]
+    return arrays + ([result.occupancy] if result.occupancy is not None else [])
+
+
+def _constant(intervals: int, shares: list[float]) -> np.ndarray:
+    return np.tile(np.asarray(shares, dtype=float), (intervals, 1))
+
+
+def _varying(intervals: int, k: int, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).dirichlet(np.ones(k), size=intervals)
+
+
+@functools.cache
+def _reference_cases() -> dict[str, tuple]:
+    """Case name -> (scenario, config, vehicles, ratios, record_cells)."""
+    cases: dict[str, tuple] = {}
+    tiny = resolve_scenario(TINY)
+    n = tiny.timing.intervals
+    vehicles = realise_demand(tiny, 0.0, None).counts
+    for name, config in [("plain", CTMConfig()), ("crash", CTMConfig(incidents=("crash",))),
+                         ("mismatch", CTMConfig(mismatch=(0.1, 0.2), mismatch_seed=3)),
+                         ("dt2", CTMConfig(dt=2.0))]:
+        for split, ratios in [("half", _constant(n, [0.5, 0.5])),
+                              ("all-a", _constant(n, [1.0, 0.0])), ("varying", _varying(n, 2, 1))]:
+            cases[f"tiny-{name}-{split}"] = (tiny, config, vehicles, [ratios], True)
+    two = resolve_scenario("two-route")
+    n = two.timing.intervals
+    mean, drawn = realise_demand(two, 0.0, None).counts, realise_demand(two, 0.2, 7).counts
+    for name, config in [("plain", CTMConfig()),
+                         ("mismatch", CTMConfig(mismatch=(0.1, 0.2), mismatch_seed=1)),
+                         ("dt2", CTMConfig(dt=2.0))]:
+        for split, vehicles, ratios in [("fixed", mean, _constant(n, [0.85, 0.15])),
+                                        ("all-1", mean, _constant(n, [1.0, 0.0])),
+                                        ("half-random", drawn, _constant(n, [0.5, 0.5])),
+                                        ("varying", mean, _varying(n, 2, 2))]:
+            cases[f"two-route-{name}-{split}"] = (two, config, vehicles, [ratios],
+                                                  split == "fixed")
+    corridor = resolve_scenario("corridor")
+    n = corridor.timing.intervals
+    mean = realise_demand(corridor, 0.0, None).counts
+    drawn = realise_demand(corridor, 0.2, 11).counts
+    for name, config in [("plain", CTMConfig()),
+                         ("mismatch", CTMConfig(mismatch=(0.1, 0.2), mismatch_seed=5))]:
+        fixed = [_constant(n, [0.8, 0.2, 0.0]), _constant(n, [0.5, 0.5, 0.0, 0.0])]
+        uniform = [_constant(n, [1 / 3] * 3), _constant(n, [0.25] * 4)]
+        varying = [_varying(n, 3, 3), _varying(n, 4, 4)]
+        for split, vehicles, ratios in [("fixed", mean, fixed), ("uniform-random", drawn, uniform),
+                                        ("varying", mean, varying)]:
+            cases[f"corridor-{name}-{split}"] = (corridor, config, vehicles, ratios,
+                                                 split == "fixed")
+    bottleneck = hand_scenario(BOTTLENECK, [["up", "bn", "down"]], [2700.0] * 3 + [0.0] * 3)
+    cases["bottleneck"] = (bottleneck, CTMConfig(dt=5.0),
+                           np.array([[2700.0 * 300 / 3600] * 3 + [0.0] * 3]), [np.ones((6, 1))],
+                           True)
+    return cases
+
+
+@pytest.mark.parametrize("case", sorted(REFERENCE))
+def test_loading_is_bit_identical_to_the_recorded_reference(case: str) -> None:
+    scenario, config, vehicles, ratios, record = _reference_cases()[case]
+    network = build_ctm(scenario, config)
+    result = load(network, vehicles, ratios, record_cells=record)
+    ttt_hex, results_digest, network_digest = REFERENCE[case]
+    assert _combined(_network_arrays(network)) == network_digest
+    assert result.ttt.hex() == ttt_hex, (result.ttt, float.fromhex(ttt_hex))
+    assert _combined(_result_arrays(result)) == results_digest
+    # the same loading again in this process: deterministic
+    again = load(network, vehicles, ratios, record_cells=record)
+    for a, b in zip(_result_arrays(result), _result_arrays(again), strict=True):
+        assert np.array_equal(a, b)
+
+
+# --- memory guard ---------------------------------------------------------------------------
+
+
+def test_a_horizon_too_long_for_memory_is_a_scenario_error(make_scenario) -> None:
+    """10^9 s of clearance at dt = 5 s: 2 * 10^8 steps x (2 x 6 count columns + 2 paths) of
+    float64 = 20.9 GiB, far above the limit; the error names the file, size and remedy."""
+    directory = make_scenario(tiny_toml(clearance="clearance = 1000000000"))
+    scenario = resolve_scenario(directory)
+    with pytest.raises(ScenarioError, match=r"CTM would need 20\.9 GiB for 200000048 steps x "
+                                            r"6 links \(origin queues included\), 2 paths "
+                                            r"\(limit 8 GiB\); raise dt or shorten "
+                                            r"timing\.clearance") as error:
+        build_ctm(scenario)
+    assert error.value.path == directory / "scenario.toml"
+    with pytest.raises(ScenarioError, match="CTM would need"):
+        CTMLoader(scenario)
+    # dt = 15 s: 6.95 GiB, under the limit; recording the 8 cells too (10.9 GiB) is refused
+    # when loading, before anything is allocated
+    network = build_ctm(scenario, CTMConfig(dt=15.0))
+    check_network_memory(network, record_cells=False)
+    with pytest.raises(ScenarioError, match=r"10\.9 GiB for 66666683 steps x .*, 8 cells"):
+        load(network, np.zeros((1, 4)), [np.full((4, 2), 0.5)], record_cells=True)
+    assert MAX_LOADING_BYTES == 8 * 2**30

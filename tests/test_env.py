@@ -89,10 +89,19 @@ def test_same_seed_identical_different_seed_differs(tiny_env) -> None:
 
 def test_ratios_are_applied_by_largest_remainder(tiny_env, tmp_path) -> None:
     infos, _ = _run(tiny_env, 0.3, seed=2)
-    for k, info in enumerate(infos):
-        assert info["applied_ratios"]["main"] == pytest.approx([0.3, 0.7])
-        n = info["interval_demand"]["main"]
-        assert n == infos[-1]["demand_counts"][0, k]
+    counts = infos[-1]["demand_counts"][0]
+    assert counts.sum() > 40  # random demand, several vehicles per interval
+    on_path = np.zeros((len(counts), 2), dtype=int)  # vehicles handed to SUMO per route
+    for vehicle, route, _ in tiny_env.session.vehicles:
+        on_path[int(vehicle.split(".")[1]), int(route.split("/")[1])] += 1
+    for k, n in enumerate(counts):
+        assert infos[k]["applied_ratios"]["main"] == pytest.approx([0.3, 0.7])
+        assert on_path[k].sum() == n
+        # largest remainder: floor(0.3 n) on path 0, one more if its remainder is the larger
+        low = int(np.floor(0.3 * n + 1e-9))
+        extra = (0.3 * n - low) >= (0.7 * n - np.floor(0.7 * n + 1e-9)) - 1e-9 and \
+            low + int(np.floor(0.7 * n + 1e-9)) < n
+        assert on_path[k, 0] == low + int(extra), (k, n, on_path[k])
 
 
 def test_route_split_matches_ratios_in_sumo(make_scenario, tmp_path) -> None:

@@ -50,8 +50,15 @@ def test_reproduce_smoke_budget(tmp_path: Path) -> None:
         assert (tmp_path / name).stat().st_size > 0, name
     episodes = pd.read_csv(tmp_path / "episodes.csv")
     assert episodes.groupby("policy")["seed"].apply(sorted).map(tuple).nunique() == 1
-    summary = pd.read_csv(tmp_path / "summary.csv")
-    assert (summary.loc[summary["policy"] == "ue", "cttrar_veh_h"] == 0).all()
-    training = pd.read_csv(tmp_path / "training.csv")
-    assert set(training["run"]) == {"transrl(sigma=0.1)", "sac", "ppo"}
-    assert training["share_worse_than_ue"].between(0, 1).all()
+    summary = pd.read_csv(tmp_path / "summary.csv").set_index("policy")
+    # 2 evaluation episodes: CVaR10% = mean of the ceil(0.1 * 2) = 1 worst = the maximum
+    worst = episodes.groupby("policy")["ttt"].max() / 3600
+    for policy in summary.index:
+        assert summary.loc[policy, "cvar_veh_h"] == pytest.approx(worst[policy])
+        assert summary.loc[policy, "cttrar_veh_h"] == pytest.approx(worst["ue"] - worst[policy])
+    training = pd.read_csv(tmp_path / "training.csv").set_index("run")
+    assert set(training.index) == {"transrl(sigma=0.1)", "sac", "ppo"}
+    for run in training.index:  # share of training episodes with TTT above UE's on that seed
+        rows = pd.read_csv(tmp_path / "beta-0.1" / run / "episodes.csv")
+        share = (rows["ttt"] > rows["ue_ttt"]).mean()
+        assert training.loc[run, "share_worse_than_ue"] == pytest.approx(share)

@@ -8,10 +8,12 @@ import numpy as np
 import pandas as pd
 import pytest
 from matplotlib import image
+from matplotlib.figure import Figure
 
 from transrl_sumo.evaluation.metrics import summarise_policies
 from transrl_sumo.evaluation.plots import (
     PlotStyle,
+    draw_policy_evolution,
     plot_policy_evolution,
     plot_training_curves,
     plot_ttt_distribution,
@@ -125,8 +127,20 @@ def test_policy_evolution_png(tmp_path: Path) -> None:
                                  interval_s=300, start_min=420)
     _assert_png(path, 960, 540)
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
-        plot_policy_evolution({"bad": [1.5]}, tmp_path / "bad.png", "x")
+        plot_policy_evolution({"bad": [1.5]}, tmp_path / "bad.png", "x", interval_s=300)
     assert not (tmp_path / "bad.png").exists()
+
+
+@pytest.mark.parametrize("interval_s,start_min", [(300, 0.0), (60, 0.0), (900, 420.0)])
+def test_policy_evolution_x_axis_follows_the_interval(interval_s: float,
+                                                      start_min: float) -> None:
+    ax = Figure().subplots()
+    draw_policy_evolution(ax, {"a": [0.2, 0.4, 0.6], "b": [1.0, 0.0, 0.5]}, interval_s,
+                          start_min)
+    for patch in ax.patches:  # one StepPatch per policy
+        _, edges, _ = patch.get_data()
+        # 3 intervals of interval_s seconds each, in minutes from start_min
+        np.testing.assert_allclose(edges, start_min + np.array([0, 1, 2, 3]) * interval_s / 60)
 
 
 def test_png_replaces_existing_file(tmp_path: Path) -> None:

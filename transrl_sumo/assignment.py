@@ -2,37 +2,132 @@
 
 This module sits above the CTM, the DTA solvers and the SUMO loader and wires them together:
 ``solve_assignment(scenario, AssignmentSpec(...))``. Solutions of deterministic problems (mean
-demand or a fixed episode seed) are cached under ``<cache root>/solutions/<key>.json``, the key
-hashing the scenario's content and every setting, so pre-DSO and UE are solved once.
+demand or a fixed episode seed) are cached in the ``solutions`` kind of :mod:`transrl_sumo.cache`,
+the key hashing the scenario's content, every setting and the solver version, so pre-DSO and UE
+are solved once. A damaged cached solution is re-solved (one warning line).
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Literal
+from numbers import Real
+from typing import Any, Literal
 
 import numpy as np
 
+from transrl_sumo.cache import cache_key, read_json, write_json
 from transrl_sumo.ctm import CTMConfig
-from transrl_sumo.demand import realise_demand
+from transrl_sumo.demand import beta_setting, realise_demand
 from transrl_sumo.dta import CTMLoader, SolverConfig, solve
 from transrl_sumo.dta.msa import BestIterate, Iteration
-from transrl_sumo.errors import UsageError
-from transrl_sumo.io import atomic_write_text
-from transrl_sumo.scenario.build import cache_root
 from transrl_sumo.scenario.fingerprint import scenario_fingerprint
 from transrl_sumo.scenario.model import Scenario
+from transrl_sumo.settings import SettingError, seed_setting, setting, validate
 
 #: Bump when solver semantics change, so old cached solutions are not reused.
 SOLVER_VERSION = 1
 
+#: Cache kind of solutions.
+SOLUTIONS = "solutions"
+
+
+#: Most MSA iterations on the CTM (a converged solve of a bundled network needs < 500).
+MAX_CTM_ITERATIONS = 10_000
+#: Most MSA iterations in SUMO (each one is a full SUMO episode).
+MAX_SUMO_ITERATIONS = 1_000
+
+
+def mismatch_problem(value: Any) -> str | None:
+    """A settings ``check``: None, or a (LOW, HIGH) pair with 0 <= LOW <= HIGH < 1."""
+    if value is None:
+        return None
+    if not (isinstance(value, tuple) and len(value) == 2
+            and all(isinstance(x, Real) and not isinstance(x, bool) and np.isfinite(x)
+                    for x in value)):
+        return f"must be a (LOW, HIGH) pair of finite numbers or None, got {value!r}"
+    low, high = value
+    if not 0 <= low <= high < 1:
+        return (f"must satisfy 0 <= LOW <= HIGH < 1 (speeds and capacities are scaled by "
+                f"1 +- U[LOW, HIGH]), got {low:g}:{high:g}")
+    return None
+
+
+def parse_mismatch(text: str | None) -> tuple[float, float] | None:
+    """``"0.1:0.2"`` -> (0.1, 0.2); None/"" -> None. The range is checked by the
+    configurations (:func:`mismatch_problem`).
+
+    Raises:
+        ValueError: if the text is not two numbers separated by ``:``.
+    """
+    if not text:
+        return None
+    try:
+        low, high = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise ValueError(f"must look like LOW:HIGH (e.g. 0.1:0.2), got {text!r}") from None
+    return (low, high)
+
+
+def parse_demand(text: str) -> int | None:
+    """``"mean"`` -> None, ``"episode:SEED"`` -> SEED (its range is checked by the spec).
+
+    Raises:
+        ValueError: for any other text.
+    """
+    if text == "mean":
+        return None
+    if text.startswith("episode:"):
+        try:
+            return int(text.removeprefix("episode:"))
+        except ValueError:
+            pass
+    raise ValueError(f"must be 'mean' or 'episode:SEED', got {text!r}")
+
+
+def parse_method(text: str) -> str:
+    """Command-line method -> spec method: ``so`` -> ``so``, ``ue`` (or ``due``) -> ``due``.
+
+    Raises:
+        ValueError: for any other text.
+    """
+    methods = {"so": "so", "ue": "due", "due": "due"}
+    if text not in methods:
+        raise ValueError(f"must be so or ue, got {text!r}")
+    return methods[text]
+
+
+def mismatch_setting(help: str = "CTM mismatch: perturb each link's speed and capacity by "
+                     "1 +- U[LOW, HIGH] (None: the model as calibrated)") -> Any:
+    """The ``mismatch`` field of a configuration (None by default)."""
+    return setting(None, help=help, check=mismatch_problem, parse=parse_mismatch,
+                   metavar="LOW:HIGH")
+
+
+def mismatch_seed_setting(help: str = "seed of the CTM mismatch") -> Any:
+    """The ``mismatch_seed`` field of a configuration (0 by default)."""
+    return seed_setting(0, help=help)
+
+
+def dt_setting() -> Any:
+    """The CTM time step field, s: 5 s by default, in [0.1, 60] (cells are v*dt long)."""
+    return setting(5.0, help="CTM time step, s", low=0.1, high=60.0)
+
+
+def ctm_iterations_setting(help: str = "MSA iterations on the CTM at most") -> Any:
+    """MSA iterations on the CTM: 100 by default, in [1, MAX_CTM_ITERATIONS]."""
+    return setting(100, help=help, low=1, high=MAX_CTM_ITERATIONS)
+
+
+def sumo_iterations_setting(
+        help: str = "MSA iterations in SUMO (each one a full SUMO episode)") -> Any:
+    """MSA iterations in SUMO: 30 by default, in [1, MAX_SUMO_ITERATIONS]."""
+    return setting(30, help=help, low=1, high=MAX_SUMO_ITERATIONS)
+
 
 @dataclass(frozen=True)
 class AssignmentSpec:
-    """What to solve.
+    """What to solve (bounds: :func:`transrl_sumo.settings.setting` metadata of each field).
 
     Attributes:
         method: ``"so"`` or ``"due"``.
@@ -45,24 +140,28 @@ class AssignmentSpec:
         dt: CTM time step, s.
     """
 
-    method: Literal["so", "due"] = "so"
-    model: Literal["ctm", "sumo"] = "ctm"
-    mismatch: tuple[float, float] | None = None
-    mismatch_seed: int = 0
-    demand_seed: int | None = None
-    beta: float = 0.1
-    max_iterations: int = 100
-    dt: float = 5.0
+    method: Literal["so", "due"] = setting(
+        "so", help="so (system optimum) or ue (dynamic user equilibrium)",
+        choices=("so", "due"), parse=parse_method, metavar="so|ue")
+    model: Literal["ctm", "sumo"] = setting(
+        "ctm", help="solve on the CTM (physics model) or in SUMO (the true system)",
+        choices=("ctm", "sumo"))
+    mismatch: tuple[float, float] | None = mismatch_setting()
+    mismatch_seed: int = mismatch_seed_setting(
+        "seed of the CTM mismatch (CTM) or of SUMO (SUMO model)")
+    demand_seed: int | None = seed_setting(
+        None, help="mean demand, or the demand of episode SEED (drawn with beta)",
+        parse=parse_demand, metavar="mean|episode:SEED",
+        why="None: the mean demand; else the SEED of episode:SEED")
+    beta: float = beta_setting("demand variation of an episode demand (demand_seed)")
+    max_iterations: int = ctm_iterations_setting("MSA iterations at most")
+    dt: float = dt_setting()
 
     def __post_init__(self) -> None:
-        if self.method not in ("so", "due"):
-            raise UsageError(f"method must be so or ue, got {self.method!r}")
-        if self.model not in ("ctm", "sumo"):
-            raise UsageError(f"model must be ctm or sumo, got {self.model!r}")
-        if self.max_iterations < 1:
-            raise UsageError("--max-iter must be at least 1")
+        validate(self)
         if self.mismatch is not None and self.model == "sumo":
-            raise UsageError("--mismatch applies to the CTM model only")
+            raise SettingError(AssignmentSpec, "mismatch",
+                               "applies to the CTM model only, not to model 'sumo'")
 
 
 @dataclass(frozen=True)
@@ -77,24 +176,36 @@ class AssignmentResult(BestIterate):
     from_cache: bool
 
 
-def parse_mismatch(text: str | None) -> tuple[float, float] | None:
-    """``"0.1:0.2"`` -> (0.1, 0.2); None/"" -> None."""
-    if not text:
-        return None
-    try:
-        low, high = (float(x) for x in text.split(":"))
-    except ValueError:
-        raise UsageError(f"--mismatch must look like LOW:HIGH (e.g. 0.1:0.2), got {text!r}") \
-            from None
-    if not 0 <= low <= high < 1:
-        raise UsageError(f"--mismatch needs 0 <= LOW <= HIGH < 1, got {text!r}")
-    return (low, high)
-
-
 def _cache_key(scenario: Scenario, spec: AssignmentSpec) -> str:
-    payload = json.dumps({"scenario": scenario_fingerprint(scenario), "spec": asdict(spec),
-                          "version": SOLVER_VERSION}, sort_keys=True)
-    return hashlib.sha256(payload.encode()).hexdigest()[:32]
+    return cache_key(SOLUTIONS, {"scenario": scenario_fingerprint(scenario), "spec": asdict(spec),
+                                 "solver": SOLVER_VERSION})
+
+
+def _encode(result: AssignmentResult) -> dict[str, Any]:
+    return {"ratios": [r.tolist() for r in result.ratios],
+            "history": [asdict(h) for h in result.history],
+            "best_iteration": result.best_iteration, "seconds": result.seconds}
+
+
+def _decoder(scenario: Scenario, spec: AssignmentSpec) -> Callable[[Any], AssignmentResult]:
+    """Turn a cached solution back into a result, raising ValueError/KeyError/TypeError if its
+    shape does not fit ``scenario`` (one (intervals, paths) ratio array in [0, 1] per OD)."""
+
+    def decode(data: Any) -> AssignmentResult:
+        ratios = [np.asarray(r, dtype=float) for r in data["ratios"]]
+        shapes = [(scenario.timing.intervals, od.n_paths) for od in scenario.ods]
+        if [r.shape for r in ratios] != shapes:
+            raise ValueError(f"ratio shapes {[r.shape for r in ratios]}, expected {shapes}")
+        if not all(np.all((r >= -1e-9) & (r <= 1 + 1e-9)) for r in ratios):
+            raise ValueError("ratios outside [0, 1] (or not numbers)")
+        history = tuple(Iteration(**h) for h in data["history"])
+        best = data["best_iteration"]
+        if not isinstance(best, int) or not 0 <= best < len(history):
+            raise ValueError(f"best_iteration {best!r} outside the {len(history)} iterations")
+        return AssignmentResult(spec=spec, ratios=ratios, history=history, best_iteration=best,
+                                seconds=float(data["seconds"]), from_cache=True)
+
+    return decode
 
 
 def _vehicles(scenario: Scenario, spec: AssignmentSpec) -> np.ndarray:
@@ -105,13 +216,11 @@ def solve_assignment(scenario: Scenario, spec: AssignmentSpec, use_cache: bool =
                      on_iteration: Callable[[Iteration], None] | None = None,
                      ) -> AssignmentResult:
     """Solve (or read from the cache) the assignment described by ``spec``."""
-    path = cache_root() / "solutions" / f"{_cache_key(scenario, spec)}.json"
-    if use_cache and path.exists():
-        data = json.loads(path.read_text())
-        return AssignmentResult(
-            spec=spec, ratios=[np.array(r) for r in data["ratios"]],
-            history=tuple(Iteration(**h) for h in data["history"]),
-            best_iteration=data["best_iteration"], seconds=data["seconds"], from_cache=True)
+    key = _cache_key(scenario, spec)
+    if use_cache:
+        cached = read_json(SOLUTIONS, key, _decoder(scenario, spec))
+        if cached is not None:
+            return cached
     if spec.model == "ctm":
         loader = CTMLoader(scenario, CTMConfig(dt=spec.dt, mismatch=spec.mismatch,
                                                mismatch_seed=spec.mismatch_seed))
@@ -126,10 +235,7 @@ def solve_assignment(scenario: Scenario, spec: AssignmentSpec, use_cache: bool =
                               best_iteration=solution.best_iteration,
                               seconds=solution.seconds, from_cache=False)
     if use_cache:
-        atomic_write_text(path, json.dumps({
-            "ratios": [r.tolist() for r in result.ratios],
-            "history": [asdict(h) for h in result.history],
-            "best_iteration": result.best_iteration, "seconds": result.seconds}))
+        write_json(SOLUTIONS, key, _encode(result))
     return result
 
 

@@ -43,6 +43,7 @@ from transrl_sumo.io import atomic_write_text
 from transrl_sumo.policies import AssignmentContext
 from transrl_sumo.rl.teacher import TeacherConfig
 from transrl_sumo.rl.training import TrainConfig, train
+from transrl_sumo.scenario.registry import resolve_scenario
 
 
 @dataclass(frozen=True)
@@ -141,7 +142,8 @@ def _report(network: str, budget: Budget, out: Path, episodes: pd.DataFrame,
     shown_beta = betas[len(betas) // 2]  # the middle beta (0.1 in the paper's settings)
     plot_policy_evolution(mean_first_path_ratio(episodes[episodes["beta"] == shown_beta]),
                           out / "policy_evolution.png",
-                          f"{network}, beta={shown_beta:g}: share of the first path")
+                          f"{network}, beta={shown_beta:g}: share of the first path",
+                          interval_s=resolve_scenario(network).timing.interval)
     eval_rows = episodes.groupby("beta")["wall_seconds"].mean()
     lines = [f"# Reproduction: {network}, budget `{budget.name}`", "",
              summary_markdown(summary, title), "",

@@ -11,9 +11,18 @@ State ``n[c, p]``: vehicles of path p in cell c (origin queues are cells too). E
 4. each boundary flow is split over paths by their occupancy share of the upstream cell, which
    keeps the paths' order (FIFO) at diverges;
 5. all flows are applied at once (explicit scheme) and cumulative counts are recorded.
+
+The network is passed as one :class:`CTMArrays`, a named tuple of named tuples of arrays (numba
+compiles field access by name). Indices are positions in these arrays: cells ``0..C-1`` are road
+cells and ``C..C+O-1`` the origin queues; "links" in the cumulative counts are the road links
+``0..L-1`` followed by the O origin queues; nodes ``0..K-1``; paths ``0..P-1``; incidents
+``0..E-1``. Flows, capacities and storages are in vehicles per step or vehicles (one step is the
+CTM's ``dt`` seconds).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -21,15 +30,68 @@ from numba import njit
 from transrl_sumo.ctm.node_model import EPS, node_flows_into
 
 
+class CellArrays(NamedTuple):
+    """Per cell (C road cells, then O origin queues), shape (C + O,) each, float64."""
+
+    send: np.ndarray  # v dt / L: share of a cell's vehicles that may leave per step (1: queues)
+    recv: np.ndarray  # w dt / L: receiving per veh of free storage (0 for queues)
+    capacity: np.ndarray  # Q dt, veh per step
+    storage: np.ndarray  # kj L, veh (inf for queues)
+    critical: np.ndarray  # kc L, veh at critical density (inf for queues)
+    discharge: np.ndarray  # veh per step admitted while an upstream cell is congested
+
+
+class LinkArrays(NamedTuple):
+    """Links as chains of cells (int64)."""
+
+    first_cell: np.ndarray  # (L + O,) first cell of each link / origin queue
+    last_cell: np.ndarray  # (L + O,) last cell of each link / origin queue
+    internal_up: np.ndarray  # (M,) upstream cell of each within-link boundary
+    internal_down: np.ndarray  # (M,) downstream cell of each within-link boundary
+
+
+class NodeArrays(NamedTuple):
+    """Junctions in CSR form (int64): node k's cells are ``in_cells[in_ptr[k]:in_ptr[k + 1]]``."""
+
+    in_ptr: np.ndarray  # (K + 1,) offsets into in_cells
+    in_cells: np.ndarray  # incoming cells: last cells of links, origin queues
+    out_ptr: np.ndarray  # (K + 1,) offsets into out_cells
+    out_cells: np.ndarray  # outgoing cells: first cells of links, or -1 for a sink
+
+
+class PathArrays(NamedTuple):
+    """Where each path starts and which way it turns (int64)."""
+
+    queue: np.ndarray  # (P,) origin queue cell of the path
+    turn_out: np.ndarray  # (K, P) local outgoing index of path p at node k, -1 if not there
+
+
+class IncidentArrays(NamedTuple):
+    """Capacity reductions of whole links during a step window, shape (E,) each."""
+
+    first_cell: np.ndarray  # int64, first cell of the incident link
+    last_cell: np.ndarray  # int64, last cell of the incident link
+    start: np.ndarray  # int64, first step of the window
+    end: np.ndarray  # int64, first step after the window
+    factor: np.ndarray  # float64, capacity multiplier during the window
+
+
+class CTMArrays(NamedTuple):
+    """Everything :func:`run_ctm` needs to know about the network."""
+
+    cells: CellArrays
+    links: LinkArrays
+    nodes: NodeArrays
+    paths: PathArrays
+    incidents: IncidentArrays
+
+
 @njit(cache=True)
-def run_ctm(departures, path_queue, cell_send, cell_recv, cell_capacity, cell_storage,
-            cell_critical, cell_discharge, internal_up, internal_down, node_in_ptr, node_in,
-            node_out_ptr, node_out, turn_out,
-            link_first_cell, link_last_cell, incident_first, incident_last, incident_start,
-            incident_end, incident_factor, n_steps, record_cells):
+def run_ctm(arrays, departures, n_steps, record_cells):
     """Simulate ``n_steps`` steps (or fewer, once the network is empty after the last departure).
 
     Args:
+        arrays: the network (:class:`CTMArrays`).
         departures: (steps_with_demand, P) vehicles departing per step and path.
         n_steps: hard limit on steps (the cut-off).
         record_cells: also return the occupancy of every cell at every step.
@@ -41,6 +103,17 @@ def run_ctm(departures, path_queue, cell_send, cell_recv, cell_capacity, cell_st
         steps: number of steps actually simulated.
         occupancy: (n_steps + 1, C+O) vehicles per cell if ``record_cells``, else (1, C+O).
     """
+    cells, links, nodes = arrays.cells, arrays.links, arrays.nodes
+    cell_send, cell_recv, cell_capacity = cells.send, cells.recv, cells.capacity
+    cell_storage, cell_critical, cell_discharge = cells.storage, cells.critical, cells.discharge
+    link_first_cell, link_last_cell = links.first_cell, links.last_cell
+    internal_up, internal_down = links.internal_up, links.internal_down
+    node_in_ptr, node_in = nodes.in_ptr, nodes.in_cells
+    node_out_ptr, node_out = nodes.out_ptr, nodes.out_cells
+    path_queue, turn_out = arrays.paths.queue, arrays.paths.turn_out
+    incident_first, incident_last = arrays.incidents.first_cell, arrays.incidents.last_cell
+    incident_start, incident_end = arrays.incidents.start, arrays.incidents.end
+    incident_factor = arrays.incidents.factor
     n_cells = cell_send.shape[0]
     n_paths = departures.shape[1]
     n_links = link_first_cell.shape[0]

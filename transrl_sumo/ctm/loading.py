@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from transrl_sumo.ctm.kernel import run_ctm
-from transrl_sumo.ctm.network import CTMNetwork
+from transrl_sumo.ctm.network import CTMNetwork, check_network_memory, cutoff_steps, demand_steps
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,7 @@ def departures_per_step(network: CTMNetwork, vehicles: np.ndarray,
     """
     timing = network.scenario.timing
     dt = network.config.dt
-    steps = int(np.ceil(timing.horizon / dt))
+    steps = demand_steps(timing, dt)
     knots = np.arange(timing.intervals + 1) * timing.interval
     grid = np.minimum(np.arange(steps + 1) * dt, timing.horizon)
     out = np.zeros((steps, network.n_paths))
@@ -67,18 +67,17 @@ def load(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndarray],
         vehicles: (n_ods, intervals) vehicles per OD and demand interval.
         ratios: per OD, (intervals, n_paths) path ratios.
         record_cells: keep every cell's occupancy at every step (for analysis and tests).
+
+    Raises:
+        ScenarioError: if the per-step arrays would need more than
+            :data:`~transrl_sumo.ctm.network.MAX_LOADING_BYTES`.
     """
     dt = network.config.dt
+    check_network_memory(network, record_cells)
     departures = departures_per_step(network, vehicles, ratios)
-    n_steps = int(np.ceil(network.scenario.timing.cutoff / dt))
-    entered, exited, arrived, steps, occupancy = run_ctm(
-        departures, network.path_queue, network.cell_send, network.cell_recv,
-        network.cell_capacity, network.cell_storage, network.cell_critical,
-        network.cell_discharge, network.internal_up,
-        network.internal_down, network.node_in_ptr, network.node_in, network.node_out_ptr,
-        network.node_out, network.turn_out, network.link_first_cell, network.link_last_cell,
-        network.incident_first, network.incident_last, network.incident_start,
-        network.incident_end, network.incident_factor, n_steps, record_cells)
+    n_steps = cutoff_steps(network.scenario.timing, dt)
+    entered, exited, arrived, steps, occupancy = run_ctm(network.arrays, departures, n_steps,
+                                                         record_cells)
     rows = steps + 1
     entered, exited, arrived = entered[:rows], exited[:rows], arrived[:rows]
     departed = np.concatenate(([0.0], np.cumsum(departures.sum(axis=1))))

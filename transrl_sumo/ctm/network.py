@@ -15,20 +15,39 @@ discharge from a standing queue.
 Origins are point queues (one per origin link, with unlimited storage) that feed the first
 cell of their link through the upstream node, so an insertion backlog is counted as in SUMO.
 Destinations are sinks attached to the downstream node of the destination link.
+
+:func:`build_ctm` is a pipeline of small steps: check the inputs, fundamental diagrams (with the
+optional mismatch), cells per link (CFL), the memory a loading will need, road cells, origin
+queues, node topology, path routing (queues and turns) and incidents.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from transrl_sumo.ctm.fundamental import DAWDLE_SPEED_LOSS, LinkFD, mismatch_factors, road_type
+from transrl_sumo.ctm.kernel import (
+    CellArrays,
+    CTMArrays,
+    IncidentArrays,
+    LinkArrays,
+    NodeArrays,
+    PathArrays,
+)
 from transrl_sumo.errors import ScenarioError
-from transrl_sumo.scenario.model import Scenario
+from transrl_sumo.scenario.model import Scenario, Timing
 
 SINK = -1
+
+#: Largest memory, bytes, that the per-step arrays of one loading may need (8 GiB); a scenario
+#: needing more is rejected with a :class:`ScenarioError` instead of failing to allocate.
+MAX_LOADING_BYTES = 8 * 2**30
+
+_BYTES_PER_VALUE = 8  # float64
 
 
 @dataclass(frozen=True)
@@ -51,45 +70,27 @@ class CTMConfig:
 
 @dataclass(frozen=True)
 class CTMNetwork:
-    """Arrays describing cells, nodes and paths (indices are positions in these arrays).
+    """A discretised scenario: the kernel's arrays plus what the host side needs.
 
     Cells 0..C-1 are road cells; cells C..C+O-1 are the origin queues. "Links" in the
     cumulative-count bookkeeping are the road links 0..L-1 followed by the O origin queues.
+    Indices are positions in these arrays.
     """
 
     scenario: Scenario
     config: CTMConfig
-    link_ids: tuple[str, ...]
-    link_fd: tuple[LinkFD, ...]
-    link_first_cell: np.ndarray  # (L + O,) first cell of each link / queue
-    link_last_cell: np.ndarray  # (L + O,)
+    link_ids: tuple[str, ...]  # (L,) road links, sorted
+    link_fd: tuple[LinkFD, ...]  # (L,) fundamental diagrams as modelled (mismatch applied)
     link_free_flow_time: np.ndarray  # (L + O,) s (0 for queues)
-    cell_send: np.ndarray  # (C + O,) v dt / L (1 for queues)
-    cell_recv: np.ndarray  # (C + O,) w dt / L (0 for queues)
-    cell_capacity: np.ndarray  # (C + O,) veh per step
-    cell_storage: np.ndarray  # (C + O,) veh (inf for queues)
-    cell_critical: np.ndarray  # (C + O,) veh at critical density (inf for queues)
-    cell_discharge: np.ndarray  # (C + O,) veh per step admitted while upstream is congested
-    internal_up: np.ndarray  # (M,) upstream cell of each within-link boundary
-    internal_down: np.ndarray  # (M,)
-    node_in_ptr: np.ndarray  # (K + 1,) CSR into node_in
-    node_in: np.ndarray  # incoming cells (last cells of links, origin queues)
-    node_out_ptr: np.ndarray  # (K + 1,)
-    node_out: np.ndarray  # outgoing cells (first cells of links) or SINK
-    turn_out: np.ndarray  # (K, P) local outgoing index of path p at node k, -1 if not there
     path_od: np.ndarray  # (P,) index of the path's OD in scenario.ods
     path_index: np.ndarray  # (P,) index of the path within its OD
-    path_queue: np.ndarray  # (P,) origin queue cell of the path
     path_links: tuple[np.ndarray, ...]  # per path: link indices including its queue first
-    incident_first: np.ndarray  # (E,) first cell of each modelled incident link
-    incident_last: np.ndarray  # (E,)
-    incident_start: np.ndarray  # (E,) step
-    incident_end: np.ndarray  # (E,) step
-    incident_factor: np.ndarray  # (E,) capacity multiplier during the incident
+    arrays: CTMArrays  # what :func:`~transrl_sumo.ctm.kernel.run_ctm` simulates
 
     @property
     def n_cells(self) -> int:
-        return len(self.cell_send)
+        """Road cells and origin queues."""
+        return len(self.arrays.cells.send)
 
     @property
     def n_paths(self) -> int:
@@ -99,6 +100,11 @@ class CTMNetwork:
     def n_links(self) -> int:
         """Road links (queues excluded)."""
         return len(self.link_ids)
+
+    @property
+    def n_columns(self) -> int:
+        """Columns of the cumulative counts: road links, then origin queues."""
+        return len(self.arrays.links.first_cell)
 
 
 def link_fundamental_diagram(scenario: Scenario, link: str) -> LinkFD:
@@ -119,15 +125,101 @@ def link_fundamental_diagram(scenario: Scenario, link: str) -> LinkFD:
                   discharge=None if drop is None else min(drop, capacity) * edge.lanes / 3600.0)
 
 
+def cutoff_steps(timing: Timing, dt: float) -> int:
+    """Steps of dt seconds up to the episode's cut-off (the loading's hard limit)."""
+    return int(np.ceil(timing.cutoff / dt))
+
+
+def demand_steps(timing: Timing, dt: float) -> int:
+    """Steps of dt seconds up to the end of the demand period (rows of the departures)."""
+    return int(np.ceil(timing.horizon / dt))
+
+
+def loading_bytes(timing: Timing, dt: float, n_columns: int, n_paths: int, n_cells: int,
+                  record_cells: bool) -> int:
+    """Bytes of the per-step arrays of one loading: the cumulative counts entered and exited,
+    (n_steps + 1, n_columns) each, arrivals (n_steps + 1, n_paths), departures
+    (demand steps, n_paths) and, if ``record_cells``, occupancy (n_steps + 1, n_cells)."""
+    rows = cutoff_steps(timing, dt) + 1
+    values = rows * (2 * n_columns + n_paths + (n_cells if record_cells else 0))
+    values += demand_steps(timing, dt) * n_paths
+    return _BYTES_PER_VALUE * values
+
+
+def check_loading_memory(scenario: Scenario, dt: float, n_columns: int, n_paths: int,
+                         n_cells: int, record_cells: bool = False) -> None:
+    """Reject a loading of ``scenario`` at time step ``dt`` (s) whose per-step arrays
+    (:func:`loading_bytes`) would exceed :data:`MAX_LOADING_BYTES`.
+
+    Raises:
+        ScenarioError: naming the memory, the steps and the array widths.
+    """
+    timing = scenario.timing
+    needed = loading_bytes(timing, dt, n_columns, n_paths, n_cells, record_cells)
+    if needed <= MAX_LOADING_BYTES:
+        return
+    widths = f"{n_columns} links (origin queues included), {n_paths} paths"
+    if record_cells:
+        widths += f", {n_cells} cells"
+    raise ScenarioError(scenario.directory / "scenario.toml",
+                        f"CTM would need {needed / 2**30:.1f} GiB for "
+                        f"{cutoff_steps(timing, dt)} steps x {widths} (limit "
+                        f"{MAX_LOADING_BYTES / 2**30:g} GiB); raise dt or shorten "
+                        "timing.clearance or timing.intervals")
+
+
+def check_network_memory(network: CTMNetwork, record_cells: bool) -> None:
+    """:func:`check_loading_memory` for one loading of ``network``."""
+    check_loading_memory(network.scenario, network.config.dt, network.n_columns,
+                         network.n_paths, network.n_cells, record_cells)
+
+
 def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork:
     """Discretise ``scenario`` (see module docstring).
 
     Raises:
-        ScenarioError: if dt breaks the CFL condition on a link or a parameter is unusable.
+        ScenarioError: if dt breaks the CFL condition on a link, a parameter is unusable, or a
+            loading would need more than :data:`MAX_LOADING_BYTES`.
     """
     config = config or CTMConfig()
     dt = config.dt
     file = scenario.directory / "scenario.toml"
+    _check_inputs(scenario, dt, file)
+    used, origins = list(scenario.used_links), list(scenario.origin_links)
+    link_index = {link: i for i, link in enumerate(used)}  # road link id -> count column
+    fds = _fundamental_diagrams(scenario, used, config)
+    cells_per_link = _cells_per_link(scenario, used, fds, dt, file)
+    check_loading_memory(scenario, dt, n_columns=len(used) + len(origins),
+                         n_paths=len(_paths(scenario)),
+                         n_cells=sum(cells_per_link) + len(origins))
+    road = _road_cells(scenario, used, fds, cells_per_link, dt)
+    queue_cells, queues = _origin_queues([fds[link_index[o]] for o in origins],
+                                         n_road=len(road.cells.send), dt=dt)
+    topology = _node_topology(scenario, used, origins, road, queue_cells)
+    path_od, path_index, path_queue, path_links = _path_tables(scenario, link_index, origins,
+                                                               queue_cells)
+    arrays = CTMArrays(
+        cells=_concatenate_cells(road.cells, queues),
+        links=LinkArrays(first_cell=np.concatenate([road.first, queue_cells]),
+                         last_cell=np.concatenate([road.last, queue_cells]),
+                         internal_up=road.internal_up, internal_down=road.internal_down),
+        nodes=topology.arrays(),
+        paths=PathArrays(queue=path_queue,
+                         turn_out=_turn_out(scenario, link_index, road.first, topology)),
+        incidents=_incidents(scenario, config, link_index, fds, road))
+    fft = [scenario.network.edges[link].length / fd.v for link, fd in zip(used, fds, strict=True)]
+    return CTMNetwork(
+        scenario=scenario, config=config, link_ids=tuple(used), link_fd=tuple(fds),
+        link_free_flow_time=np.array(fft + [0.0] * len(origins)),
+        path_od=path_od, path_index=path_index, path_links=path_links, arrays=arrays)
+
+
+def _check_inputs(scenario: Scenario, dt: float, file: Path) -> None:
+    """Reject a non-positive or non-finite time step ``dt`` (s) and disconnected paths.
+
+    Raises:
+        ScenarioError: naming the problem.
+    """
     if not (math.isfinite(dt) and dt > 0):
         raise ScenarioError(file, f"CTM time step must be positive, got {dt}")
     edges = scenario.network.edges
@@ -137,14 +229,30 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
                 if edges[a].to_node != edges[b].from_node:
                     raise ScenarioError(file, f"od {od.id!r} path {p}: link {a!r} does not "
                                         f"end where {b!r} starts (disconnected path)")
-    used = list(scenario.used_links)
-    fds = [link_fundamental_diagram(scenario, link) for link in used]
-    if config.mismatch is not None:
-        factors = mismatch_factors(len(used), *config.mismatch, seed=config.mismatch_seed)
-        fds = [LinkFD(v=fd.v * f[0], capacity=fd.capacity * f[1], jam_density=fd.jam_density,
-                      discharge=None if fd.discharge is None else fd.discharge * f[1])
-               for fd, f in zip(fds, factors, strict=True)]
 
+
+def _fundamental_diagrams(scenario: Scenario, used: list[str],
+                          config: CTMConfig) -> list[LinkFD]:
+    """The fundamental diagram of each used link (v m/s, capacity veh/s, jam density veh/m),
+    with free-flow speed and capacity (and discharge) scaled by the config's mismatch factors."""
+    fds = [link_fundamental_diagram(scenario, link) for link in used]
+    if config.mismatch is None:
+        return fds
+    factors = mismatch_factors(len(used), *config.mismatch, seed=config.mismatch_seed)
+    return [LinkFD(v=fd.v * f[0], capacity=fd.capacity * f[1], jam_density=fd.jam_density,
+                   discharge=None if fd.discharge is None else fd.discharge * f[1])
+            for fd, f in zip(fds, factors, strict=True)]
+
+
+def _cells_per_link(scenario: Scenario, used: list[str], fds: list[LinkFD], dt: float,
+                    file: Path) -> list[int]:
+    """Number of cells of each used link: ``floor(length / (v dt))``, after checking that the
+    diagram is usable and that the free-flow and backward waves (m/s) cross at most one cell
+    (of length length / n, m) per step of ``dt`` s (CFL).
+
+    Raises:
+        ScenarioError: naming the link and, for a CFL violation, the largest usable dt.
+    """
     cells_per_link = []
     for link, fd in zip(used, fds, strict=True):
         length = scenario.network.edges[link].length
@@ -163,10 +271,33 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
             raise ScenarioError(file, f"link {link!r}: wave speed {fd.w:.1f} m/s exceeds the "
                                 "cell length per step (lower dt or raise the jam density)")
         cells_per_link.append(n)
+    return cells_per_link
 
+
+@dataclass(frozen=True)
+class _RoadCells:
+    """The road cells of the used links, numbered link after link.
+
+    Attributes:
+        first, last: (L,) first and last cell of each link (int64).
+        cells: per road cell (C,), in the units of :class:`CellArrays`.
+        internal_up, internal_down: (M,) cells on either side of each within-link boundary.
+    """
+
+    first: np.ndarray
+    last: np.ndarray
+    cells: CellArrays
+    internal_up: np.ndarray
+    internal_down: np.ndarray
+
+
+def _road_cells(scenario: Scenario, used: list[str], fds: list[LinkFD],
+                cells_per_link: list[int], dt: float) -> _RoadCells:
+    """Split each link into its cells of equal length (m) and give every cell its sending and
+    receiving ratios, capacity (veh per step), storage and critical occupancy (veh) and
+    discharge (veh per step; the link's drop applies to its first cell only)."""
     first = np.cumsum([0] + cells_per_link[:-1]).astype(np.int64)
     last = first + np.array(cells_per_link, dtype=np.int64) - 1
-    n_road = int(sum(cells_per_link))
     send, recv, cap, storage, critical, discharge = [], [], [], [], [], []
     internal_up, internal_down = [], []
     for link, fd, n, c0 in zip(used, fds, cells_per_link, first, strict=True):
@@ -180,37 +311,99 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
         discharge += [first_cap * dt] + [fd.capacity * dt] * (n - 1)
         internal_up += list(range(c0, c0 + n - 1))
         internal_down += list(range(c0 + 1, c0 + n))
+    cells = CellArrays(send=np.array(send), recv=np.array(recv), capacity=np.array(cap),
+                       storage=np.array(storage), critical=np.array(critical),
+                       discharge=np.array(discharge))
+    return _RoadCells(first=first, last=last, cells=cells,
+                      internal_up=np.array(internal_up, dtype=np.int64),
+                      internal_down=np.array(internal_down, dtype=np.int64))
 
-    link_index = {link: i for i, link in enumerate(used)}
-    origins = list(scenario.origin_links)
-    queue_cell = {o: n_road + q for q, o in enumerate(origins)}
-    for origin in origins:  # insertion limited to the origin link's capacity
-        send.append(1.0)
-        recv.append(0.0)
-        cap.append(fds[link_index[origin]].capacity * dt)
-        storage.append(np.inf)
-        critical.append(np.inf)
-        discharge.append(fds[link_index[origin]].capacity * dt)
 
+def _origin_queues(origin_fds: list[LinkFD], n_road: int,
+                   dt: float) -> tuple[np.ndarray, CellArrays]:
+    """One point queue per origin link, numbered after the ``n_road`` road cells: everything
+    may leave in a step, but insertion is limited to the origin link's capacity (veh per step),
+    and storage and critical occupancy are unlimited.
+
+    Returns:
+        The queue cells (O,) and their cell parameters.
+    """
+    n = len(origin_fds)
+    cap = [fd.capacity * dt for fd in origin_fds]
+    queues = CellArrays(send=np.array([1.0] * n), recv=np.array([0.0] * n),
+                        capacity=np.array(cap), storage=np.array([np.inf] * n),
+                        critical=np.array([np.inf] * n), discharge=np.array(cap))
+    return np.arange(n_road, n_road + n, dtype=np.int64), queues
+
+
+def _concatenate_cells(road: CellArrays, queues: CellArrays) -> CellArrays:
+    """All cells: the road cells, then the origin queues."""
+    return CellArrays(*(np.concatenate(pair) for pair in zip(road, queues, strict=True)))
+
+
+@dataclass(frozen=True)
+class _Topology:
+    """Junctions: node ids (sorted) and, per node, its incoming and outgoing cells.
+
+    Attributes:
+        index: node id -> node number.
+        incoming: per node, last cells of the links ending there and the origin queues of the
+            origin links starting there.
+        outgoing: per node, first cells of the links starting there, then :data:`SINK` if a
+            destination link ends there.
+    """
+
+    index: dict[str, int]
+    incoming: list[list[int]]
+    outgoing: list[list[int]]
+
+    def arrays(self) -> NodeArrays:
+        """The topology in CSR form."""
+        in_ptr, in_cells = _csr(self.incoming)
+        out_ptr, out_cells = _csr(self.outgoing)
+        return NodeArrays(in_ptr=in_ptr, in_cells=in_cells, out_ptr=out_ptr, out_cells=out_cells)
+
+
+def _node_topology(scenario: Scenario, used: list[str], origins: list[str], road: _RoadCells,
+                   queue_cells: np.ndarray) -> _Topology:
+    """Which cells meet at every node of the used links (see :class:`_Topology`)."""
+    edges = scenario.network.edges
     nodes = sorted({edges[link].from_node for link in used} | {edges[link].to_node
                                                                for link in used})
     node_index = {node: k for k, node in enumerate(nodes)}
     incoming: list[list[int]] = [[] for _ in nodes]
     outgoing: list[list[int]] = [[] for _ in nodes]
-    for link in used:
-        incoming[node_index[edges[link].to_node]].append(int(last[link_index[link]]))
-        outgoing[node_index[edges[link].from_node]].append(int(first[link_index[link]]))
-    for origin in origins:
-        incoming[node_index[edges[origin].from_node]].append(queue_cell[origin])
-    destinations = sorted({od.destination for od in scenario.ods})
-    for destination in destinations:
+    for i, link in enumerate(used):
+        incoming[node_index[edges[link].to_node]].append(int(road.last[i]))
+        outgoing[node_index[edges[link].from_node]].append(int(road.first[i]))
+    for origin, queue in zip(origins, queue_cells, strict=True):
+        incoming[node_index[edges[origin].from_node]].append(int(queue))
+    for destination in sorted({od.destination for od in scenario.ods}):
         outgoing[node_index[edges[destination].to_node]].append(SINK)
+    return _Topology(index=node_index, incoming=incoming, outgoing=outgoing)
 
-    paths = [(i, p, path) for i, od in enumerate(scenario.ods) for p, path in enumerate(od.paths)]
-    turn_out = np.full((len(nodes), len(paths)), -1, dtype=np.int64)
-    path_links = []
-    for g, (i, _, path) in enumerate(paths):
-        od = scenario.ods[i]
+
+def _csr(groups: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets (len(groups) + 1,) and flat members of ``groups`` (int64)."""
+    ptr = np.cumsum([0] + [len(g) for g in groups]).astype(np.int64)
+    flat = np.array([c for g in groups for c in g], dtype=np.int64)
+    return ptr, flat
+
+
+def _paths(scenario: Scenario) -> list[tuple[int, int, tuple[str, ...]]]:
+    """All paths as (OD index, path index within the OD, links), OD after OD."""
+    return [(i, p, path) for i, od in enumerate(scenario.ods) for p, path in enumerate(od.paths)]
+
+
+def _turn_out(scenario: Scenario, link_index: dict[str, int], first: np.ndarray,
+              topology: _Topology) -> np.ndarray:
+    """(K, P) local outgoing index taken by each path at each node it crosses (-1 elsewhere):
+    from its origin queue onto its first link, from link to link, into the sink."""
+    edges = scenario.network.edges
+    node_index, outgoing = topology.index, topology.outgoing
+    paths = _paths(scenario)
+    turn_out = np.full((len(node_index), len(paths)), -1, dtype=np.int64)
+    for g, (_, _, path) in enumerate(paths):
         # queue -> first link at the origin link's upstream node
         k = node_index[edges[path[0]].from_node]
         turn_out[k, g] = outgoing[k].index(int(first[link_index[path[0]]]))
@@ -219,49 +412,45 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
             turn_out[k, g] = outgoing[k].index(int(first[link_index[b]]))
         k = node_index[edges[path[-1]].to_node]
         turn_out[k, g] = outgoing[k].index(SINK)
-        queue_link = len(used) + origins.index(od.origin)
-        path_links.append(np.array([queue_link] + [link_index[e] for e in path], dtype=np.int64))
+    return turn_out
 
-    def csr(groups: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:
-        ptr = np.cumsum([0] + [len(g) for g in groups]).astype(np.int64)
-        flat = np.array([c for g in groups for c in g], dtype=np.int64)
-        return ptr, flat
 
-    in_ptr, in_cells = csr(incoming)
-    out_ptr, out_cells = csr(outgoing)
-    queue_cells = np.array([queue_cell[o] for o in origins], dtype=np.int64)
-    fft = [edges[link].length / fd.v for link, fd in zip(used, fds, strict=True)]
+def _path_tables(scenario: Scenario, link_index: dict[str, int], origins: list[str],
+                 queue_cells: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                    tuple[np.ndarray, ...]]:
+    """Per path (P,): its OD index, its index within the OD, its origin queue cell, and its
+    links as count columns (the origin queue's column first, then its road links)."""
+    paths = _paths(scenario)
+    path_links = []
+    queue = []
+    for i, _, path in paths:
+        o = origins.index(scenario.ods[i].origin)
+        queue.append(int(queue_cells[o]))
+        path_links.append(np.array([len(link_index) + o] + [link_index[e] for e in path],
+                                   dtype=np.int64))
+    return (np.array([i for i, _, _ in paths], dtype=np.int64),
+            np.array([p for _, p, _ in paths], dtype=np.int64),
+            np.array(queue, dtype=np.int64), tuple(path_links))
 
-    incidents = [scenario.incident(i) for i in config.incidents]
-    inc_rows = []
-    for inc in incidents:
+
+def _incidents(scenario: Scenario, config: CTMConfig, link_index: dict[str, int],
+               fds: list[LinkFD], road: _RoadCells) -> IncidentArrays:
+    """The incidents named in the config that lie on a used link: their cells, their step
+    window ``[start // dt, ceil(end / dt))`` and capacity factor ``open lanes / lanes *
+    min(1, incident speed / v)``."""
+    edges = scenario.network.edges
+    dt = config.dt
+    rows = []
+    for inc in (scenario.incident(i) for i in config.incidents):
         if inc.link not in link_index:
             continue
         lanes = edges[inc.link].lanes
-        fd = fds[link_index[inc.link]]
-        factor = (lanes - inc.lanes_closed) / lanes * min(1.0, inc.speed / fd.v)
-        inc_rows.append((first[link_index[inc.link]], last[link_index[inc.link]],
-                         int(inc.start // dt), int(math.ceil(inc.end / dt)), factor))
-    inc = np.array(inc_rows, dtype=float).reshape(-1, 5)
-
-    return CTMNetwork(
-        scenario=scenario, config=config, link_ids=tuple(used), link_fd=tuple(fds),
-        link_first_cell=np.concatenate([first, queue_cells]),
-        link_last_cell=np.concatenate([last, queue_cells]),
-        link_free_flow_time=np.array(fft + [0.0] * len(origins)),
-        cell_send=np.array(send), cell_recv=np.array(recv), cell_capacity=np.array(cap),
-        cell_storage=np.array(storage), cell_critical=np.array(critical),
-        cell_discharge=np.array(discharge),
-        internal_up=np.array(internal_up, dtype=np.int64),
-        internal_down=np.array(internal_down, dtype=np.int64),
-        node_in_ptr=in_ptr, node_in=in_cells, node_out_ptr=out_ptr, node_out=out_cells,
-        turn_out=turn_out,
-        path_od=np.array([i for i, _, _ in paths], dtype=np.int64),
-        path_index=np.array([p for _, p, _ in paths], dtype=np.int64),
-        path_queue=np.array([queue_cell[scenario.ods[i].origin] for i, _, _ in paths],
-                            dtype=np.int64),
-        path_links=tuple(path_links),
-        incident_first=inc[:, 0].astype(np.int64), incident_last=inc[:, 1].astype(np.int64),
-        incident_start=inc[:, 2].astype(np.int64), incident_end=inc[:, 3].astype(np.int64),
-        incident_factor=inc[:, 4].copy(),
-    )
+        i = link_index[inc.link]
+        factor = (lanes - inc.lanes_closed) / lanes * min(1.0, inc.speed / fds[i].v)
+        rows.append((road.first[i], road.last[i], int(inc.start // dt),
+                     int(math.ceil(inc.end / dt)), factor))
+    table = np.array(rows, dtype=float).reshape(-1, 5)
+    return IncidentArrays(first_cell=table[:, 0].astype(np.int64),
+                          last_cell=table[:, 1].astype(np.int64),
+                          start=table[:, 2].astype(np.int64), end=table[:, 3].astype(np.int64),
+                          factor=table[:, 4].copy())

@@ -101,7 +101,7 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
             if progress is not None:
                 progress(len(rows))
     episodes = pd.DataFrame(rows)
-    write_results(scenario.name, episodes, out_dir, config)
+    write_results(scenario.name, episodes, out_dir, config, scenario.timing.interval)
     return episodes
 
 
@@ -118,8 +118,8 @@ def mean_first_path_ratio(episodes: pd.DataFrame) -> dict[str, np.ndarray]:
 
 
 def write_results(scenario_name: str, episodes: pd.DataFrame, out_dir: Path,
-                  config: EvaluationConfig) -> None:
-    """episodes.csv, summary.csv/md and the two plots."""
+                  config: EvaluationConfig, interval_s: float) -> None:
+    """episodes.csv, summary.csv/md and the two plots (``interval_s``: control interval, s)."""
     write_episodes_csv(episodes, out_dir / "episodes.csv")
     reference = "ue" if "ue" in set(episodes["policy"]) else str(episodes["policy"].iloc[0])
     summary = summarise_policies(episodes, reference=reference)
@@ -129,6 +129,6 @@ def write_results(scenario_name: str, episodes: pd.DataFrame, out_dir: Path,
     plot_ttt_distribution(episodes, out_dir / "ttt.png", title)
     plot_policy_evolution(mean_first_path_ratio(episodes), out_dir / "policy_evolution.png",
                           f"{scenario_name}: share of the first path of the first controlled "
-                          "OD (mean over episodes)")
+                          "OD (mean over episodes)", interval_s=interval_s)
     atomic_write_text(out_dir / "evaluation.json", pd.Series(
         {k: str(v) for k, v in asdict(config).items()}).to_json(indent=2))

@@ -1,19 +1,17 @@
 """Figures of evaluation and training results, written as PNG files.
 
 Figures are built on :class:`matplotlib.figure.Figure` with the Agg canvas, never through
-``pyplot``, so no figure or state outlives a call. Each PNG is saved to a temporary file in
-the target directory and moved into place with ``os.replace``. Data hold TTT in veh·s;
-figures show veh·h.
+``pyplot``, so no figure or state outlives a call. Each PNG is written atomically
+(:func:`transrl_sumo.io.atomic_path`). Data hold TTT in veh·s; figures show veh·h.
 """
 
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -22,6 +20,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from transrl_sumo.evaluation.metrics import SECONDS_PER_HOUR, split_groups
+from transrl_sumo.io import atomic_path
 
 
 @dataclass(frozen=True)
@@ -55,16 +54,8 @@ def _new_figure(width_in: float, height_in: float) -> Figure:
 def save_png(figure: Figure, path: Path | str, dpi: int) -> Path:
     """Save ``figure`` as PNG at ``path`` atomically (same-directory temp file)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            figure.savefig(handle, format="png", dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path, suffix=".png") as tmp:
+        figure.savefig(tmp, format="png", dpi=dpi)
     return path
 
 
@@ -171,7 +162,7 @@ def plot_training_curves(curves: Mapping[str, pd.DataFrame], path: Path | str, t
 
 
 def plot_policy_evolution(ratios: Mapping[str, npt.ArrayLike], path: Path | str, title: str,
-                          interval_s: float = 300, start_min: float = 0.0,
+                          interval_s: float, start_min: float = 0.0,
                           style: PlotStyle = DEFAULT_PLOT_STYLE) -> Path:
     """Share of the flow sent on the first path in each control interval, as step lines.
 
@@ -180,19 +171,26 @@ def plot_policy_evolution(ratios: Mapping[str, npt.ArrayLike], path: Path | str,
             shares in [0, 1]; value ``k`` holds during ``[k, k + 1) * interval_s``.
         path: PNG file to write.
         title: figure title.
-        interval_s: length of a control interval, s.
+        interval_s: length of a control interval, s (the scenario's ``timing.interval``).
         start_min: time of day at the start of interval 0, minutes (0 = simulation start).
         style: figure size and resolution.
 
     Returns:
         ``path``.
     """
+    figure = _new_figure(style.width_in, style.height_in)
+    draw_policy_evolution(figure.subplots(), ratios, interval_s, start_min)
+    figure.axes[0].set_title(title)
+    return save_png(figure, path, style.dpi)
+
+
+def draw_policy_evolution(ax: Any, ratios: Mapping[str, npt.ArrayLike], interval_s: float,
+                          start_min: float = 0.0) -> None:
+    """Draw :func:`plot_policy_evolution`'s step lines on ``ax`` (x in minutes)."""
     if not ratios:
         raise ValueError("no policies given")
-    if interval_s <= 0:
+    if not (np.isfinite(interval_s) and interval_s > 0):
         raise ValueError(f"interval_s must be positive, got {interval_s}")
-    figure = _new_figure(style.width_in, style.height_in)
-    ax = figure.subplots()
     for name, raw in ratios.items():
         values = np.asarray(raw, dtype=float)
         if values.ndim != 1 or values.size == 0:
@@ -203,9 +201,7 @@ def plot_policy_evolution(ratios: Mapping[str, npt.ArrayLike], path: Path | str,
         edges = start_min + np.arange(values.size + 1) * (interval_s / 60.0)
         ax.stairs(values, edges, label=str(name), linewidth=1.8, baseline=None)
     ax.set_ylim(-0.03, 1.03)
-    ax.set_xlabel("Time of day (min)")
+    ax.set_xlabel("Time of day (min)" if start_min else "Time since start (min)")
     ax.set_ylabel("Share of flow on first path")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize="small")
-    ax.set_title(title)
-    return save_png(figure, path, style.dpi)

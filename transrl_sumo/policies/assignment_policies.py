@@ -17,10 +17,19 @@ from typing import Any
 
 import numpy as np
 
-from transrl_sumo.assignment import AssignmentSpec, solve_assignment
+from transrl_sumo.assignment import (
+    AssignmentSpec,
+    ctm_iterations_setting,
+    dt_setting,
+    mismatch_seed_setting,
+    mismatch_setting,
+    solve_assignment,
+    sumo_iterations_setting,
+)
 from transrl_sumo.ctm import CTMConfig
 from transrl_sumo.dta import CTMLoader, SolverConfig, solve
 from transrl_sumo.scenario.model import Scenario
+from transrl_sumo.settings import setting, validate
 
 
 @dataclass(frozen=True)
@@ -36,12 +45,16 @@ class AssignmentContext:
         use_cache: reuse solved assignments from the cache.
     """
 
-    mismatch: tuple[float, float] | None = None
-    mismatch_seed: int = 0
-    ctm_iterations: int = 100
-    sumo_iterations: int = 30
-    dt: float = 5.0
-    use_cache: bool = True
+    mismatch: tuple[float, float] | None = mismatch_setting(
+        "CTM mismatch for pre-dso and dso: speeds and capacities scaled by 1 +- U[LOW, HIGH]")
+    mismatch_seed: int = mismatch_seed_setting()
+    ctm_iterations: int = ctm_iterations_setting()
+    sumo_iterations: int = sumo_iterations_setting()
+    dt: float = dt_setting()
+    use_cache: bool = setting(True, help="reuse solved assignments from the cache")
+
+    def __post_init__(self) -> None:
+        validate(self)
 
 
 class OpenLoopPolicy:

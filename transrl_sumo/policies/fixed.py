@@ -10,8 +10,10 @@ import numpy as np
 from transrl_sumo.errors import UsageError
 from transrl_sumo.scenario.model import Scenario
 
-#: Largest tolerated deviation of a user's ratio list from summing to 1 (then renormalised).
-RATIO_SUM_TOLERANCE = 0.01
+#: Largest tolerated deviation of a user's ratio list from summing to 1: rounding of typed
+#: decimals only (0.3333,0.3333,0.3334); within it the ratios are divided by their sum, beyond
+#: it the list is refused (a typo such as 0.995,0 is not silently renormalised).
+RATIO_SUM_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -50,8 +52,8 @@ def constant_policy(scenario: Scenario, spec: str) -> ConstantPolicy:
         if any(not np.isfinite(r) or r < 0 for r in ratios):
             raise UsageError(f"constant:{spec}: ratios must be finite and >= 0")
         if abs(sum(ratios) - 1.0) > RATIO_SUM_TOLERANCE:
-            raise UsageError(f"constant:{spec}: ratios of OD {od.id!r} sum to {sum(ratios):g}, "
-                             "not 1")
+            raise UsageError(f"constant:{spec}: ratios of OD {od.id!r} sum to {sum(ratios):.10g}, "
+                             f"not 1 (tolerance {RATIO_SUM_TOLERANCE:g})")
         per_od.append(tuple(r / sum(ratios) for r in ratios))
     label = "constant:" + ";".join(",".join(f"{r:g}" for r in g) for g in per_od)
     return ConstantPolicy(per_od=tuple(per_od), name=label)

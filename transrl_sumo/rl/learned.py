@@ -14,6 +14,7 @@ from transrl_sumo.actions import ActionMap
 from transrl_sumo.errors import UsageError
 from transrl_sumo.policies import (
     POLICY_SPECS,
+    SOLVED_POLICIES,
     AssignmentContext,
     RoutingPolicy,
     UnknownPolicyError,
@@ -42,6 +43,43 @@ def policy_from_spec(spec: str, scenario: Scenario,
             from None
 
 
+def read_model_config(config_file: Path) -> tuple[dict[str, Any], str]:
+    """The ``config.json`` written by ``transrl-sumo train`` and the algorithm it names.
+
+    Raises:
+        UsageError: (one line) if the file cannot be read, is not JSON, or names no known
+            algorithm under ``train.algo``.
+    """
+    try:
+        config = json.loads(config_file.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{config_file}: cannot read it ({exc})") from None
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{config_file}: not valid JSON (line {exc.lineno}, column "
+                         f"{exc.colno}: {exc.msg}); it should be the config.json written by "
+                         "`transrl-sumo train`") from None
+    train = config.get("train") if isinstance(config, dict) else None
+    algo = train.get("algo") if isinstance(train, dict) else None
+    if algo not in ALGORITHMS:
+        raise UsageError(f"{config_file}: train.algo must be one of {', '.join(ALGORITHMS)}, "
+                         f"got {algo!r}")
+    return config, algo
+
+
+def check_policy_spec(spec: str, scenario: Scenario) -> None:
+    """Validate a policy specification without solving or simulating anything: names are known,
+    ``constant:`` ratios parse and fit the scenario, a model file exists, its ``config.json``
+    is readable and the model loads and fits the scenario.
+
+    Raises:
+        UsageError: naming the specification and the problem.
+    """
+    if spec.endswith(".zip"):
+        LearnedPolicy(spec, scenario)
+    elif spec not in SOLVED_POLICIES and spec != "dso":  # those are solved on first use
+        policy_from_spec(spec, scenario)  # shortest, constant:...: cheap; unknown: raises
+
+
 class LearnedPolicy:
     """Deterministic actions of a saved model (``.../model.zip`` with ``config.json`` beside it,
     as written by ``transrl-sumo train``)."""
@@ -54,9 +92,8 @@ class LearnedPolicy:
         if not config_file.is_file():
             raise UsageError(f"{config_file}: missing (a model needs the config.json written "
                              "by `transrl-sumo train` next to it)")
-        config = json.loads(config_file.read_text())
-        algo = config["train"]["algo"]
-        self.name = config.get("label", algo)
+        config, algo = read_model_config(config_file)
+        self.name = str(config.get("label", algo))
         try:
             self.model: Any = ALGORITHMS[algo].load(path, device="cpu")
         except Exception as exc:  # corrupt zip, wrong format

@@ -12,14 +12,38 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch as th
 
-from transrl_sumo.io import atomic_write_text
+from transrl_sumo.io import atomic_path, atomic_write_text
 from transrl_sumo.policies.base import RoutingPolicy
 from transrl_sumo.rl.transrl.policies import GaussianTeacher
+from transrl_sumo.settings import seed_setting, setting, validate
 from transrl_sumo.sumo.env import RoutingEnv
+
+#: Most imitation episodes of either kind (each is a SUMO episode).
+MAX_ROLLOUTS = 1_000
+#: Largest hidden layer of mu, and most layers.
+MAX_LAYER_SIZE, MAX_LAYERS = 4096, 16
+
+
+def sigma_setting() -> Any:
+    """TransRL's unreliability parameter sigma: 0.1 by default, in (0, 1]."""
+    return setting(0.1, help="TransRL unreliability parameter: variance on the teacher's "
+                   "covariance diagonal", low=0.0, low_open=True, high=1.0,
+                   why="a variance on [0, 1] actions; 0.2 is already nearly flat")
+
+
+def layer_sizes_problem(value: Any) -> str | None:
+    """A settings ``check``: 1 to MAX_LAYERS integers in [1, MAX_LAYER_SIZE]."""
+    if not (isinstance(value, tuple) and 1 <= len(value) <= MAX_LAYERS
+            and all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= MAX_LAYER_SIZE
+                    for n in value)):
+        return (f"must be a tuple of 1 to {MAX_LAYERS} integers in [1, {MAX_LAYER_SIZE}], "
+                f"got {value!r}")
+    return None
 
 
 @dataclass(frozen=True)
@@ -35,14 +59,24 @@ class TeacherConfig:
         seed: seeds the episodes (seed, seed+1, ...), the noise and the network.
     """
 
-    sigma: float = 0.1
-    rollouts: int = 2
-    perturbed_rollouts: int = 4
-    noise: float = 0.15
-    epochs: int = 2000
-    lr: float = 3e-3
-    net_arch: tuple[int, ...] = (64, 64)
-    seed: int = 0
+    sigma: float = sigma_setting()
+    rollouts: int = setting(2, help="imitation episodes following the model policy exactly",
+                            low=1, high=MAX_ROLLOUTS)
+    perturbed_rollouts: int = setting(
+        4, help="imitation episodes executing the model action plus noise", low=0,
+        high=MAX_ROLLOUTS)
+    noise: float = setting(0.15, help="SD of the perturbation noise, action units (box [0, 1])",
+                           low=0.0, high=1.0)
+    epochs: int = setting(2000, help="full-batch Adam epochs of the imitation fit", low=1,
+                          high=1_000_000)
+    lr: float = setting(3e-3, help="Adam learning rate of the imitation fit", low=0.0,
+                        low_open=True, high=1.0)
+    net_arch: tuple[int, ...] = setting((64, 64), help="hidden layer sizes of mu",
+                                        check=layer_sizes_problem)
+    seed: int = seed_setting(0, help="seeds the imitation episodes, the noise and the network")
+
+    def __post_init__(self) -> None:
+        validate(self)
 
 
 @dataclass(frozen=True)
@@ -102,10 +136,8 @@ def save_teacher(teacher: GaussianTeacher, path: Path, mse: float, config: Teach
                  source: str) -> None:
     """Save weights (``path``) and a JSON description next to it (``path`` + ``.json``)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    th.save(teacher.state_dict(), tmp)
-    tmp.replace(path)
+    with atomic_path(path, suffix=path.suffix) as tmp:
+        th.save(teacher.state_dict(), tmp)
     atomic_write_text(path.with_suffix(".json"), json.dumps({
         "source_policy": source, "imitation_mse": mse, "config": asdict(config),
         "obs_dim": teacher.obs_dim, "action_low": teacher.low.tolist(),

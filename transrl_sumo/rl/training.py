@@ -28,8 +28,10 @@ import numpy as np
 import pandas as pd
 from stable_baselines3.common.callbacks import BaseCallback
 
+from transrl_sumo.assignment import mismatch_setting, sumo_iterations_setting
+from transrl_sumo.demand import beta_setting
 from transrl_sumo.io import atomic_write_text
-from transrl_sumo.policies import AssignmentContext, make_policy
+from transrl_sumo.policies import POLICY_SPECS, AssignmentContext, make_policy
 from transrl_sumo.policies.ue_reference import ue_ttt_per_seed
 from transrl_sumo.rl.baselines import ALGORITHMS, AlgorithmChoice, make_model
 from transrl_sumo.rl.teacher import (
@@ -38,12 +40,41 @@ from transrl_sumo.rl.teacher import (
     fit_teacher,
     load_teacher,
     save_teacher,
+    sigma_setting,
 )
 from transrl_sumo.rl.vec_env import make_vec_env
 from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
+from transrl_sumo.settings import MAX_EPISODES, MAX_WORKERS, seed_setting, setting, validate
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
 
 WORKER_FAILURES = (EOFError, BrokenPipeError, ConnectionResetError)
+
+
+#: Largest fixed KL temperature: rewards are of order 1 per step, so beyond it the reward is
+#: negligible next to the KL term and the learner only copies the teacher.
+MAX_ALPHA = 100.0
+
+
+def parse_alpha(text: str) -> float | str:
+    """``"auto"`` -> "auto", else the number (its range is checked by :class:`TrainConfig`).
+
+    Raises:
+        ValueError: if the text is neither.
+    """
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"must be a number or 'auto', got {text!r}") from None
+
+
+def teacher_policy_problem(value: Any) -> str | None:
+    """A settings ``check``: a model-free or model policy of :data:`POLICY_SPECS`."""
+    names = [spec for spec in POLICY_SPECS if not spec.startswith("constant:")]
+    if isinstance(value, str) and (value in names or value.startswith("constant:")):
+        return None
+    return f"must be one of {', '.join(names)} or constant:R1,R2,..., got {value!r}"
 
 
 @dataclass(frozen=True)
@@ -67,29 +98,35 @@ class TrainConfig:
             step with the default threads vs 10 ms with one, on 2 busy cores).
     """
 
-    algo: str = "transrl"
-    episodes: int = 50
-    sigma: float = 0.1
-    alpha: float | str = 0.1
-    beta: float = 0.1
-    seed: int = 0
-    n_envs: int = 1
-    mismatch: tuple[float, float] | None = None
-    teacher_policy: str = "pre-dso"
+    algo: str = setting("transrl", help="learner", choices=tuple(ALGORITHMS))
+    episodes: int = setting(50, help="training episodes (all workers together)", low=1,
+                            high=MAX_EPISODES)
+    sigma: float = sigma_setting()
+    alpha: float | str = setting(0.1, help="TransRL KL temperature, or 'auto' (dual descent on "
+                                 "a KL target)", low=0.0, high=MAX_ALPHA, special=("auto",),
+                                 parse=parse_alpha, metavar="A|auto",
+                                 why="rewards are of order 1 per step")
+    beta: float = beta_setting("demand variation during training")
+    seed: int = seed_setting(0, help="seeds the workers (seed + i), the learner and the teacher")
+    n_envs: int = setting(2, help="parallel SUMO workers", low=1, high=MAX_WORKERS)
+    mismatch: tuple[float, float] | None = mismatch_setting(
+        "CTM mismatch of the teacher's pre-DSO model: speeds and capacities scaled by "
+        "1 +- U[LOW, HIGH]")
+    teacher_policy: str = setting("pre-dso", help="the model policy imitated by the teacher",
+                                  check=teacher_policy_problem)
     teacher: TeacherConfig = field(default_factory=TeacherConfig)
-    checkpoint_episodes: int = 10
-    ue_check: bool = True
-    sumo_iterations: int = 30
-    max_restarts: int = 3
-    torch_threads: int = 1
+    checkpoint_episodes: int = setting(10, help="checkpoint every this many episodes", low=1,
+                                       high=MAX_EPISODES, metavar="EPISODES")
+    ue_check: bool = setting(True, help="compare every training episode with UE on the same "
+                             "seed afterwards")
+    sumo_iterations: int = sumo_iterations_setting(
+        "MSA iterations of the SUMO UE used for the reliability check")
+    max_restarts: int = setting(3, help="restarts after a SUMO worker died", low=0, high=100)
+    torch_threads: int = setting(1, help="intra-op threads of the learner", low=1,
+                                 high=MAX_WORKERS)
 
     def __post_init__(self) -> None:
-        from transrl_sumo.errors import UsageError
-
-        if self.algo not in ALGORITHMS:
-            raise UsageError(f"--algo must be one of {', '.join(ALGORITHMS)}, got {self.algo!r}")
-        if self.episodes < 1 or self.n_envs < 1:
-            raise UsageError("--episodes and --n-envs must be at least 1")
+        validate(self)
 
     @property
     def label(self) -> str:

@@ -1,24 +1,28 @@
 """Build a scenario's SUMO network with netconvert, cached by a hash of its source files.
 
-The cache lives under ``$TRANSRL_SUMO_CACHE`` if set, else ``$XDG_CACHE_HOME/transrl_sumo``
-(default ``~/.cache/transrl_sumo``). A build is written to a temporary file and renamed into
-place, so an interrupted build never leaves a half-written network behind.
+Built networks live in the ``nets`` kind of :mod:`transrl_sumo.cache` (under
+``$TRANSRL_SUMO_CACHE``, default ``~/.cache/transrl_sumo``), keyed by the content of the
+source files and the netconvert options. The cache verifies a network against its stored
+SHA-256 on every read and rebuilds a damaged one; concurrent builds of one network run
+netconvert once.
 """
 
 from __future__ import annotations
 
-import hashlib
-import os
 import subprocess
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from transrl_sumo.cache import cache_key, cached_file, file_digest
 from transrl_sumo.errors import ScenarioError
 from transrl_sumo.sumo_home import sumo_binary
 
 #: netconvert options used for every build (part of the cache key).
 NETCONVERT_OPTIONS: tuple[str, ...] = ("--no-turnarounds", "true", "--no-warnings", "true")
+
+#: Cache kind of built networks, and the file name of a network inside its entry.
+NETS = "nets"
+NET_FILE = "network.net.xml"
 
 
 @dataclass(frozen=True)
@@ -53,51 +57,53 @@ def find_sources(directory: Path) -> NetworkSources:
     return NetworkSources(nodes=nodes, edges=edges, connections=one("*.con.xml", False))
 
 
-def cache_root() -> Path:
-    """Directory holding built networks."""
-    if "TRANSRL_SUMO_CACHE" in os.environ:
-        return Path(os.environ["TRANSRL_SUMO_CACHE"])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "transrl_sumo"
+def _sumo_version() -> str:
+    """Version of the installed SUMO wheels (a new netconvert may build a different net)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("eclipse-sumo")
+    except PackageNotFoundError:  # a system SUMO through SUMO_HOME
+        return "unknown"
 
 
 def sources_hash(sources: NetworkSources) -> str:
-    """SHA-256 over the netconvert options and the content of every source file."""
-    digest = hashlib.sha256()
-    digest.update("\0".join(NETCONVERT_OPTIONS).encode())
-    parts = (("nod", sources.nodes), ("edg", sources.edges), ("con", sources.connections))
-    for kind, path in parts:
-        digest.update(kind.encode())
-        digest.update(path.read_bytes() if path is not None else b"-")
-    return digest.hexdigest()[:24]
+    """Cache key of a build: the netconvert options and the content of every source file."""
+    return cache_key(NETS, {
+        "netconvert": list(NETCONVERT_OPTIONS),
+        "sumo": _sumo_version(),
+        "nodes": file_digest(sources.nodes),
+        "edges": file_digest(sources.edges),
+        "connections": None if sources.connections is None else file_digest(sources.connections),
+    })
 
 
 def build_network(sources: NetworkSources) -> Path:
     """Return the path of the built ``.net.xml``, running netconvert only if not cached.
 
+    A cached network whose content no longer matches its stored hash (e.g. truncated) is
+    rebuilt, with one warning from :mod:`transrl_sumo.cache`.
+
     Raises:
         ScenarioError: if netconvert rejects the sources (its first error line is quoted).
     """
-    target_dir = cache_root() / "nets" / sources_hash(sources)
-    target = target_dir / "network.net.xml"
-    if target.exists():
-        return target
-    target_dir.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(suffix=".net.xml", dir=target_dir)
-    os.close(fd)
+    return cached_file(NETS, sources_hash(sources), NET_FILE,
+                       lambda output: run_netconvert(sources, output))
+
+
+def run_netconvert(sources: NetworkSources, output: Path) -> None:
+    """Write the network of ``sources`` to ``output`` with netconvert (no cache).
+
+    Raises:
+        ScenarioError: if netconvert rejects the sources (its first error line is quoted).
+    """
     command = [sumo_binary("netconvert"), "--node-files", str(sources.nodes),
                "--edge-files", str(sources.edges)]
     if sources.connections is not None:
         command += ["--connection-files", str(sources.connections)]
-    command += [*NETCONVERT_OPTIONS, "--output-file", tmp_name]
-    try:
-        result = subprocess.run(command, capture_output=True, text=True, check=False)
-        if result.returncode != 0:
-            lines = [ln for ln in (result.stderr + result.stdout).splitlines() if ln.strip()]
-            error = next((ln for ln in lines if "Error" in ln), lines[-1] if lines else "")
-            raise ScenarioError(sources.edges, f"netconvert failed: {error.strip()}")
-        os.replace(tmp_name, target)
-    finally:
-        if os.path.exists(tmp_name):
-            os.unlink(tmp_name)
-    return target
+    command += [*NETCONVERT_OPTIONS, "--output-file", str(output)]
+    result = subprocess.run(command, capture_output=True, text=True, check=False)
+    if result.returncode != 0:
+        lines = [ln for ln in (result.stderr + result.stdout).splitlines() if ln.strip()]
+        error = next((ln for ln in lines if "Error" in ln), lines[-1] if lines else "")
+        raise ScenarioError(sources.edges, f"netconvert failed: {error.strip()}")

@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import hashlib
-
+from transrl_sumo.cache import cache_key, file_digest
 from transrl_sumo.scenario.build import find_sources
 from transrl_sumo.scenario.load import SCENARIO_FILE
 from transrl_sumo.scenario.model import Scenario
 
 
 def scenario_fingerprint(scenario: Scenario) -> str:
-    """SHA-256 (hex, 24 chars) of scenario.toml and the node/edge/connection files."""
-    digest = hashlib.sha256()
-    digest.update((scenario.directory / SCENARIO_FILE).read_bytes())
-    for path in find_sources(scenario.directory).files():
-        digest.update(path.name.encode())
-        digest.update(path.read_bytes())
-    return digest.hexdigest()[:24]
+    """Hash (hex, 32 chars) of the content of scenario.toml and the node/edge/connection files.
+
+    Made with :func:`transrl_sumo.cache.cache_key`, for the keys of cached results that depend
+    on the scenario (solutions, UE episodes). File names count too, contents by SHA-256.
+    """
+    files = (scenario.directory / SCENARIO_FILE, *find_sources(scenario.directory).files())
+    return cache_key("scenario", {"files": [[p.name, file_digest(p)] for p in files]})

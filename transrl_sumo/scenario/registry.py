@@ -2,19 +2,24 @@
 
 Bundled scenarios are looked up in ``$TRANSRL_SUMO_NETWORKS`` if set, else in the ``networks/``
 folder shipped inside the installed package (``transrl_sumo/networks``), else in the
-``networks/`` folder of a source checkout.
+``networks/`` folder of a source checkout. A scenario there whose ``scenario.toml`` cannot be
+read is left out of the list with one warning line; resolving it by name gives its
+:class:`~transrl_sumo.errors.ScenarioError`.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from transrl_sumo.errors import UsageError
+from transrl_sumo.errors import ScenarioError, UsageError
 from transrl_sumo.scenario.load import SCENARIO_FILE, load_scenario
 from transrl_sumo.scenario.model import Scenario
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -34,17 +39,44 @@ def networks_root() -> Path:
     return Path(__file__).resolve().parents[2] / "networks"
 
 
-def bundled_networks() -> tuple[BundledNetwork, ...]:
-    """All bundled scenarios, sorted by name, with the one-line description of each."""
+def _scenario_directories() -> list[Path]:
+    """Sub-directories of :func:`networks_root` holding a scenario.toml, sorted by name."""
     root = networks_root()
+    if not root.is_dir():
+        return []
+    return sorted(p for p in root.iterdir() if (p / SCENARIO_FILE).is_file())
+
+
+def _describe(directory: Path) -> BundledNetwork:
+    """The listing entry of one scenario directory.
+
+    Raises:
+        ScenarioError: if its scenario.toml is not readable TOML.
+    """
+    file = directory / SCENARIO_FILE
+    try:
+        data = tomllib.loads(file.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(file, f"invalid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(file, "not UTF-8 text") from None
+    except OSError as exc:
+        raise ScenarioError(file, f"cannot read it ({exc.strerror or exc})") from None
+    return BundledNetwork(name=directory.name, description=str(data.get("description", "")),
+                          directory=directory)
+
+
+def bundled_networks() -> tuple[BundledNetwork, ...]:
+    """All bundled scenarios, sorted by name, with the one-line description of each.
+
+    A scenario whose scenario.toml cannot be read is skipped with one warning line naming it.
+    """
     found = []
-    for directory in sorted(p for p in root.iterdir() if (p / SCENARIO_FILE).is_file()) \
-            if root.is_dir() else ():
-        with open(directory / SCENARIO_FILE, "rb") as handle:
-            data = tomllib.load(handle)
-        found.append(BundledNetwork(name=directory.name,
-                                    description=str(data.get("description", "")),
-                                    directory=directory))
+    for directory in _scenario_directories():
+        try:
+            found.append(_describe(directory))
+        except ScenarioError as exc:
+            log.warning("skipping bundled network %r: %s", directory.name, exc)
     return tuple(found)
 
 
@@ -57,10 +89,11 @@ def scenario_directory(name_or_path: str | Path) -> Path:
     path = Path(name_or_path)
     if path.is_dir():
         return path
-    for network in bundled_networks():
-        if network.name == str(name_or_path):
-            return network.directory
-    names = ", ".join(n.name for n in bundled_networks()) or "none found"
+    directories = _scenario_directories()
+    for directory in directories:
+        if directory.name == str(name_or_path):
+            return directory
+    names = ", ".join(d.name for d in directories) or "none found"
     raise UsageError(f"unknown network {str(name_or_path)!r}: not a directory and not a bundled "
                      f"network (bundled: {names})")
 

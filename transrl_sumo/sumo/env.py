@@ -26,11 +26,12 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 
-from transrl_sumo.actions import ActionMap, interleave, largest_remainder
-from transrl_sumo.demand import DemandRealisation, departure_times, realise_demand
+from transrl_sumo.actions import ActionMap
+from transrl_sumo.demand import DemandRealisation, beta_setting, realise_demand
 from transrl_sumo.errors import UsageError
 from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.scenario.registry import resolve_scenario
+from transrl_sumo.settings import SettingError, distinct_names, setting, validate
 from transrl_sumo.sumo.options import SumoOptions
 from transrl_sumo.sumo.reward import RewardBaseline
 from transrl_sumo.sumo.session import SumoSession
@@ -42,25 +43,42 @@ OBSERVATION_HIGH = 2.0
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """Environment settings (one source of truth for defaults).
+    """Environment settings (one source of truth for defaults and bounds).
 
     Attributes:
-        beta: demand coefficient of variation (SD = beta * mean).
+        beta: demand coefficient of variation (SD = beta * mean), in [0, 1].
         reward: ``"arrivals"`` (paper) or ``"neg-ttt"``.
         incidents: ids of the scenario's incidents to apply (none by default).
         sumo: how SUMO runs (teleports, passthrough options, GUI).
     """
 
-    beta: float = 0.1
-    reward: Literal["arrivals", "neg-ttt"] = "arrivals"
-    incidents: tuple[str, ...] = ()
+    beta: float = beta_setting()
+    reward: Literal["arrivals", "neg-ttt"] = setting(
+        "arrivals", help="reward: arrivals (the paper's (F_t - Fbar_t)/N) or neg-ttt",
+        choices=("arrivals", "neg-ttt"))
+    incidents: tuple[str, ...] = setting(
+        (), help="apply the scenario's incident NAME in SUMO (repeatable)",
+        check=distinct_names, metavar="NAME", repeat=True)
     sumo: SumoOptions = SumoOptions()
 
     def __post_init__(self) -> None:
-        if not np.isfinite(self.beta) or self.beta < 0:
-            raise UsageError(f"beta must be >= 0, got {self.beta}")
-        if self.reward not in ("arrivals", "neg-ttt"):
-            raise UsageError(f"reward must be 'arrivals' or 'neg-ttt', got {self.reward!r}")
+        validate(self)
+
+    def check_scenario(self, scenario: Scenario) -> None:
+        """Raise :class:`SettingError` (field ``incidents``) if the scenario lacks one of them."""
+        problem = incident_problem(scenario, self.incidents)
+        if problem is not None:
+            raise SettingError(EnvConfig, "incidents", problem)
+
+
+def incident_problem(scenario: Scenario, names: tuple[str, ...]) -> str | None:
+    """None if ``scenario`` has every incident named, else the problem in words."""
+    known = {incident.id for incident in scenario.incidents}
+    for name in names:
+        if name not in known:
+            return (f"names unknown incident {name!r} (scenario {scenario.name!r} has: "
+                    f"{', '.join(sorted(known)) or 'none'})")
+    return None
 
 
 class RoutingEnv(gym.Env):
@@ -185,31 +203,14 @@ class RoutingEnv(gym.Env):
                                  rates=counts * 3600.0 / self.scenario.timing.interval)
 
     def _insert_interval(self, k: int, controlled: list[np.ndarray]) -> dict[str, list[float]]:
-        """Insert every OD's vehicles departing in interval k; return the ratios applied.
-
-        Vehicles are handed to SUMO in order of departure (ties: scenario OD order), the order
-        a route file would have, so a replay with the ``sumo`` binary draws the same random
-        vehicle parameters and reproduces the episode.
-        """
+        """Insert every OD's vehicles departing in interval k (controlled ODs: the action's
+        ratios, the others their baseline, :meth:`SumoSession.insert_interval`); return the
+        ratios applied."""
         assert self._demand is not None
-        interval = self.scenario.timing.interval
         by_od = dict(zip((od.id for od in self.action_map.ods), controlled, strict=True))
-        applied, batches = {}, []
-        for i, od in enumerate(self.scenario.ods):
-            ratios = by_od.get(od.id, np.asarray(od.baseline, dtype=float))
-            n = int(self._demand.counts[i, k])
-            paths = interleave(largest_remainder(n, ratios))
-            departs = departure_times(n, k * interval, interval)
-            batches += [(int(t), i, j, int(p))
-                        for j, (t, p) in enumerate(zip(departs, paths, strict=True))]
-            applied[od.id] = [float(r) for r in ratios]
-        batches.sort()
-        self.session.add_vehicles(
-            [self.scenario.ods[i].id for _, i, _, _ in batches],
-            np.array([p for *_, p in batches], dtype=np.int64),
-            np.array([t for t, *_ in batches], dtype=np.int64),
-            [f"{k}.{j}" for _, _, j, _ in batches])
-        return applied
+        ratios = [by_od.get(od.id, np.asarray(od.baseline, dtype=float))
+                  for od in self.scenario.ods]
+        return self.session.insert_interval(k, self._demand.counts[:, k], ratios)
 
     def _observation(self, initial: bool = False) -> np.ndarray:
         t = self._interval / self.scenario.timing.intervals

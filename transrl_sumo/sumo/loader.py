@@ -1,10 +1,14 @@
 """SUMO as a :class:`~transrl_sumo.dta.loading.NetworkLoader`: the same DTA code on the true system.
 
 A loading runs one SUMO episode (fixed seed, so repeated loadings of the same ratios agree)
-with the given vehicles per OD and interval and the given path ratios, and reads every
-vehicle's edge exit times from SUMO's ``--vehroute-output`` (``exit-times``) to build the
-cumulative counts per link; the origin queue of a vehicle spans its scheduled to its actual
-departure. Vehicle counts are rounded to integers.
+with the given vehicles per OD and interval and the given path ratios of *every* OD
+(controlled or not), the way :class:`~transrl_sumo.sumo.env.RoutingEnv` runs an episode: the
+session inserts interval k's vehicles (:meth:`SumoSession.insert_interval`, with the float64
+ratios as given: no action encoding), simulates to the end of k, and after the last interval
+runs the clearance until every vehicle arrived or the cut-off. TTT and the end time come from
+the session's ledger; every vehicle's edge exit times from SUMO's ``--vehroute-output``
+(``exit-times``) build the cumulative counts per link; the origin queue of a vehicle spans
+its scheduled to its actual departure. Vehicle counts are rounded to integers.
 
 libsumo allows one simulation per process: do not run a loading while another simulation of
 the same process is live.
@@ -20,9 +24,8 @@ import numpy as np
 
 from transrl_sumo.dta.loading import Loading, arrivals_per_interval
 from transrl_sumo.scenario.model import Scenario
-from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
 from transrl_sumo.sumo.options import SumoOptions
-from transrl_sumo.sumo.session import route_id
+from transrl_sumo.sumo.session import SumoSession, route_id
 
 
 class SumoLoader:
@@ -57,30 +60,33 @@ class SumoLoader:
         self.path_links = tuple(path_links)
 
     def load(self, vehicles: np.ndarray, ratios: list[np.ndarray]) -> Loading:
+        """Load ``vehicles`` (n_ods, intervals) split by ``ratios`` (per OD in scenario order,
+        intervals x paths; used as given, float64, for controlled and uncontrolled ODs)."""
         counts = np.rint(np.asarray(vehicles, dtype=float)).astype(np.int64)
+        timing = self.scenario.timing
+        shape = (len(self.scenario.ods), timing.intervals)
+        if counts.shape != shape or len(ratios) != shape[0]:
+            raise ValueError(f"need vehicles of shape {shape} and {shape[0]} ratio arrays")
         with tempfile.TemporaryDirectory(prefix="transrl_sumo_loader_") as tmp:
             routes_file = Path(tmp) / "vehroutes.xml"
             extra = ("--vehroute-output", str(routes_file), "--vehroute-output.exit-times",
                      "true", "--vehroute-output.write-unfinished", "true")
             options = SumoOptions(time_to_teleport=self.options.time_to_teleport,
                                   extra_args=self.options.extra_args + extra)
-            env = RoutingEnv(self.scenario, EnvConfig(beta=0.0, sumo=options))
+            session = SumoSession(self.scenario, options)
             try:
-                env.reset(seed=self.seed, options={"counts": counts})
-                controlled = [i for i, od in enumerate(self.scenario.ods) if od.controlled]
-                done, k = False, 0
-                while not done:
-                    action = env.action_map.to_action([ratios[i][k] for i in controlled])
-                    *_, done, _, info = env.step(action)
-                    k += 1
-                scheduled = env.session.vehicles
+                session.start(self.seed)
+                for k in range(timing.intervals):
+                    session.insert_interval(k, counts[:, k], [r[k] for r in ratios])
+                    session.advance((k + 1) * timing.interval)
+                session.advance(timing.cutoff, stop_when_done=True)
+                scheduled, end, ttt = session.vehicles, session.now, session.ledger.ttt
             finally:
-                env.close()
-            return self._curves(routes_file, scheduled, info)
+                session.close()  # SUMO writes the route file now
+            return self._curves(routes_file, scheduled, end, ttt)
 
-    def _curves(self, routes_file: Path, scheduled: list[tuple[str, str, int]],
-                info: dict) -> Loading:
-        end = int(info["end_time"])
+    def _curves(self, routes_file: Path, scheduled: list[tuple[str, str, int]], end: int,
+                ttt: float) -> Loading:
         n_links = len(self.free_flow_time)
         entries: list[list[float]] = [[] for _ in range(n_links)]
         exits: list[list[float]] = [[] for _ in range(n_links)]
@@ -120,6 +126,6 @@ class SumoLoader:
         return Loading(
             times=times, entered=entered, exited=exited, free_flow_time=self.free_flow_time,
             path_links=self.path_links, path_od=self.path_od, path_index=self.path_index,
-            ttt=float(info["ttt"]),
+            ttt=float(ttt),
             arrivals_per_interval=arrivals_per_interval(
                 times, cumulative(arrivals), timing.interval, timing.intervals))

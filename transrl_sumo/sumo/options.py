@@ -14,6 +14,12 @@ RESERVED_OPTIONS = frozenset({
     "-b", "--begin", "-e", "--end", "--step-length", "--random", "-c", "--configuration-file",
 })
 
+#: Switches to SUMO's mesoscopic model, where E1 loops give no readings (every detector
+#: observation would be 0, with one libsumo error line per reading): refused for now.
+MESOSCOPIC_OPTIONS = frozenset({"--mesosim", "--meso-ltm"})
+#: Values SUMO reads as false for a boolean option (case-insensitive).
+FALSE_VALUES = frozenset({"false", "0", "no", "off"})
+
 
 @dataclass(frozen=True)
 class SumoOptions:
@@ -24,8 +30,9 @@ class SumoOptions:
             teleports, which would otherwise remove queued vehicles and understate TTT. Episodes
             are always bounded by the scenario's cut-off, so a gridlock cannot run forever.
         extra_args: expert passthrough appended to the command, e.g.
-            ``("--statistic-output", "stats.xml")`` or ``("--mesosim", "true")``. An option given
-            here replaces the project's default of the same name.
+            ``("--statistic-output", "stats.xml")`` or ``("--time-to-teleport", "300")``. An
+            option given here replaces the project's default of the same name. The mesoscopic
+            model (``--mesosim``, ``--meso-ltm``) is refused: its detectors give no readings.
         gui: run ``sumo-gui`` through TraCI instead of libsumo (needs a display).
     """
 
@@ -34,15 +41,18 @@ class SumoOptions:
     gui: bool = False
 
     def __post_init__(self) -> None:
-        for token in self.extra_args:
+        for i, token in enumerate(self.extra_args):
             name = token.split("=", 1)[0]
             if name in RESERVED_OPTIONS:
                 raise UsageError(f"SUMO option {name} is set by transrl-sumo and cannot be passed "
                                  "through (use the corresponding transrl-sumo option)")
+            if name in MESOSCOPIC_OPTIONS and _switched_on(self.extra_args, i):
+                raise UsageError(f"SUMO option {name}: the mesoscopic mode is not supported yet "
+                                 "(its E1 detectors give no observations); run without it")
 
     @classmethod
     def from_string(cls, args: str, **kwargs: object) -> SumoOptions:
-        """Build options from a shell-style string such as ``"--mesosim true"``."""
+        """Build options from a shell-style string such as ``"--time-to-teleport 300"``."""
         try:
             tokens = tuple(shlex.split(args))
         except ValueError as exc:
@@ -71,3 +81,15 @@ class SumoOptions:
             # discarded tripinfo output enables that without printing them on stdout.
             tail += ["--tripinfo-output", "NUL"]
         return tail + list(self.extra_args)
+
+
+def _switched_on(tokens: tuple[str, ...], i: int) -> bool:
+    """Whether the boolean option at ``tokens[i]`` is set to true: ``--x``, ``--x=true``,
+    ``--x 1``, ``--x yes`` ... (a bare switch followed by another option, or last, is true)."""
+    _, has_value, value = tokens[i].partition("=")
+    if not has_value:
+        following = tokens[i + 1] if i + 1 < len(tokens) else None
+        if following is None or following.startswith("-"):
+            return True
+        value = following
+    return value.strip().lower() not in FALSE_VALUES

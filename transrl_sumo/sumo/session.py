@@ -16,8 +16,15 @@ at the cut-off are counted up to it.
 
 from __future__ import annotations
 
+import contextlib
+import io
+import multiprocessing.util
+import os
 import shutil
+import sys
 import tempfile
+import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +32,8 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from transrl_sumo.actions import interleave, largest_remainder
+from transrl_sumo.demand import departure_times
 from transrl_sumo.errors import SimulationError
 from transrl_sumo.scenario.model import Incident, Scenario
 from transrl_sumo.sumo.options import SumoOptions
@@ -35,6 +44,11 @@ _live_session: SumoSession | None = None
 
 VEHICLE_TYPE = "DEFAULT_VEHTYPE"
 DETECTOR_PREFIX = "transrl_e1_"
+#: Name prefix of a session's temporary directory (holds the detector file while it runs).
+WORKDIR_PREFIX = "transrl_sumo_"
+#: Connection attempts to sumo-gui, 1 s apart (TraCI's default, 60, relaunches sumo-gui on
+#: a new port each time: a minute and 180 console lines when it cannot open a display).
+GUI_CONNECT_RETRIES = 10
 
 
 def route_id(od_id: str, path_index: int) -> str:
@@ -74,6 +88,85 @@ class TripLedger:
         return (int(self.scheduled_until[now - 1]) if now > 0 else 0) - self.arrived
 
 
+class _StderrCapture:
+    """Send file descriptor 2 to an unnamed temporary file while the ``with`` block runs.
+
+    SUMO's C++ code (libsumo, and the sumo-gui child process) writes its ``Error:`` lines
+    straight to the process's stderr, below Python's ``sys.stderr``; this is the only way to
+    keep them off the console. ``text`` holds what was written once the block has ended.
+    """
+
+    def __init__(self) -> None:
+        self.text = ""
+
+    def __enter__(self) -> _StderrCapture:
+        sys.stderr.flush()
+        self._file = tempfile.TemporaryFile()
+        self._saved = os.dup(2)
+        os.dup2(self._file.fileno(), 2)
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        sys.stderr.flush()
+        os.dup2(self._saved, 2)
+        os.close(self._saved)
+        self._file.seek(0)
+        self.text = self._file.read().decode("utf-8", errors="replace")
+        self._file.close()
+
+    def replay(self) -> None:
+        """Pass the captured text on to stderr unchanged (SUMO's messages of a good start)."""
+        if self.text:
+            os.write(2, self.text.encode("utf-8"))
+
+
+def first_sumo_error(text: str) -> str | None:
+    """SUMO's first ``Error:`` message with its indented continuation lines, on one line;
+    without one, the first non-empty line; None for empty text."""
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if line.startswith("Error:"):
+            parts = [line.removeprefix("Error:")]
+            for more in lines[i + 1:]:
+                if not more[:1].isspace():
+                    break
+                parts.append(more)
+            return " ".join(" ".join(parts).split())
+    return next((" ".join(line.split()) for line in lines if line.strip()), None)
+
+
+def sumo_failure(prefix: str, exc: BaseException, output: str) -> SimulationError:
+    """A one-line SimulationError ``"{prefix}: {SUMO's first error}"``; SUMO's whole output
+    and the original exception are kept on its ``detail`` attribute (the CLI shows it under
+    ``--verbose``)."""
+    first = first_sumo_error(output) or " ".join(str(exc).split()) or type(exc).__name__
+    error = SimulationError(f"{prefix}: {first}")
+    error.detail = "\n".join(part for part in (output.rstrip(), f"{type(exc).__name__}: {exc}")
+                             if part)
+    return error
+
+
+def _path_weights(od_id: str, n_paths: int, ratios: Sequence[float] | np.ndarray,
+                  vehicles: int) -> np.ndarray:
+    """One OD's path ratios as float64, checked (see :meth:`SumoSession.insert_interval`)."""
+    weights = np.asarray(ratios, dtype=float)
+    if weights.shape != (n_paths,):
+        raise ValueError(f"OD {od_id!r} has {n_paths} paths, got ratios of shape {weights.shape}")
+    if not np.all(np.isfinite(weights)) or np.any(weights < 0):
+        raise ValueError(f"OD {od_id!r}: path ratios must be finite and >= 0, got {weights}")
+    if vehicles and weights.sum() <= 0:
+        raise ValueError(f"OD {od_id!r}: path ratios are all 0 for {vehicles} vehicles")
+    return weights
+
+
+def _require_display() -> None:
+    """Refuse sumo-gui at once when no display is set (TraCI would retry for a minute)."""
+    if sys.platform == "win32" or os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return
+    raise SimulationError("sumo-gui needs a display, but neither DISPLAY nor WAYLAND_DISPLAY is "
+                          "set (run without --gui, or under xvfb-run)")
+
+
 class SumoSession:
     """A SUMO simulation of one scenario; restartable for each episode."""
 
@@ -81,8 +174,9 @@ class SumoSession:
         self.scenario = scenario
         self.options = options or SumoOptions()
         self._sim: Any = None
-        self._workdir = Path(tempfile.mkdtemp(prefix="transrl_sumo_"))
-        self._detector_file = self._write_detectors()
+        self._workdir: Path | None = None  # created by start(), removed by close()
+        self._remove_workdir: Callable[[], object] | None = None
+        self._detector_file: Path | None = None
         self.now = 0
         self.ledger = TripLedger(cutoff=scenario.timing.cutoff)
         self._events: list[tuple[int, Incident, bool]] = []
@@ -97,18 +191,19 @@ class SumoSession:
         return self._sim is not None
 
     def start(self, seed: int, incidents: tuple[Incident, ...] = ()) -> None:
-        """(Re)start the simulation at time 0 with SUMO's ``--seed seed``."""
+        """(Re)start the simulation at time 0 with SUMO's ``--seed seed``.
+
+        Raises:
+            SimulationError: (one line) when a libsumo simulation is already live in this
+                process, when ``gui`` is set without a display, or when SUMO does not start:
+                the message then carries SUMO's first error line, and the exception's
+                ``detail`` everything SUMO wrote (which is kept off the console).
+        """
         global _live_session
         self.close()
-        command = self._command(seed)
         if self.options.gui:
-            import traci
-
-            sim = traci
-            try:
-                traci.start(command)
-            except Exception as exc:  # traci raises various types when sumo-gui cannot start
-                raise SimulationError(f"could not start sumo-gui: {exc}") from None
+            sumo_binary("sumo-gui")  # one line if it is missing
+            _require_display()
         else:
             import libsumo
 
@@ -116,19 +211,20 @@ class SumoSession:
                 raise SimulationError(
                     "a libsumo simulation is already running in this process; libsumo allows "
                     "one per process (close it, or use subprocess vector envs)")
-            sim = libsumo
-            try:
-                libsumo.start(command)
-            except libsumo.TraCIException as exc:
-                raise SimulationError(f"SUMO refused to start: {exc}") from None
-            _live_session = self
-        self._sim = sim
+        self._create_workdir()
+        command = self._command(seed)
+        try:
+            if self.options.gui:
+                self._sim = self._start_gui(command)
+            else:
+                self._sim = self._start_libsumo(command)
+                _live_session = self
+        finally:
+            if self._sim is None:
+                self._discard_workdir()
         self.now = 0
         self.ledger = TripLedger(cutoff=self.scenario.timing.cutoff)
         self.vehicles = []
-        for od in self.scenario.ods:
-            for p, path in enumerate(od.paths):
-                sim.route.add(route_id(od.id, p), list(path))
         self._events = sorted(
             [(int(np.ceil(i.start)), i, True) for i in incidents]
             + [(int(np.ceil(i.end)), i, False) for i in incidents],
@@ -136,21 +232,88 @@ class SumoSession:
         self._original_speed = {i.link: self.scenario.network.edges[i.link].speed
                                 for i in incidents}
 
+    def _start_libsumo(self, command: list[str]) -> Any:
+        """Start libsumo and add the routes, SUMO's own messages captured."""
+        import libsumo
+
+        capture = _StderrCapture()
+        try:
+            with capture:
+                libsumo.start(command)
+                self._add_routes(libsumo)
+        except libsumo.TraCIException as exc:
+            if libsumo.simulation.isLoaded():
+                libsumo.close()
+            raise sumo_failure("SUMO refused to start", exc, capture.text) from None
+        capture.replay()
+        return libsumo
+
+    def _start_gui(self, command: list[str]) -> Any:
+        """Start sumo-gui through TraCI, its messages and TraCI's captured.
+
+        On a port of our choosing TraCI launches sumo-gui once and gives up as soon as it
+        exits (about 1 s), instead of relaunching it. sumo-gui inherits the captured stderr:
+        its later console messages are not shown (they are in its own message window).
+        """
+        import traci
+        from sumolib.miscutils import getFreeSocketPort
+
+        capture, chatter = _StderrCapture(), io.StringIO()
+        try:
+            with capture, contextlib.redirect_stdout(chatter), warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # TraCI warns on every retry
+                traci.start(command, port=getFreeSocketPort(), numRetries=GUI_CONNECT_RETRIES)
+                self._add_routes(traci)
+        except Exception as exc:  # traci raises various types when sumo-gui cannot start
+            with contextlib.suppress(Exception):
+                traci.close()
+            raise sumo_failure("could not start sumo-gui", exc,
+                               capture.text + chatter.getvalue()) from None
+        return traci
+
+    def _add_routes(self, sim: Any) -> None:
+        for od in self.scenario.ods:
+            for p, path in enumerate(od.paths):
+                sim.route.add(route_id(od.id, p), list(path))
+
     def close(self) -> None:
-        """End the simulation (SUMO writes its output files now)."""
+        """End the simulation (SUMO writes its output files now) and remove the temporary
+        directory."""
         global _live_session
-        if self._sim is not None:
-            self._sim.close()
-            self._sim = None
-        if _live_session is self:
-            _live_session = None
+        try:
+            if self._sim is not None:
+                sim, self._sim = self._sim, None
+                sim.close()
+        finally:
+            if _live_session is self:
+                _live_session = None
+            self._discard_workdir()
 
     def __del__(self) -> None:
         try:
             self.close()
-            shutil.rmtree(self._workdir, ignore_errors=True)
         except Exception:
             pass
+
+    def _create_workdir(self) -> None:
+        """Create the temporary directory and write the detector file into it.
+
+        It is removed by :meth:`close`, and otherwise when the session is garbage-collected
+        or the process exits, including a ``multiprocessing`` worker (which skips ``atexit``
+        and ``weakref.finalize``, but runs ``multiprocessing.util.Finalize`` callbacks).
+        """
+        if self._workdir is not None:
+            return
+        path = tempfile.mkdtemp(prefix=WORKDIR_PREFIX)
+        self._workdir = Path(path)
+        self._remove_workdir = multiprocessing.util.Finalize(
+            self, shutil.rmtree, args=(path,), kwargs={"ignore_errors": True}, exitpriority=0)
+        self._detector_file = self._write_detectors(self._workdir)
+
+    def _discard_workdir(self) -> None:
+        if self._remove_workdir is not None:
+            self._remove_workdir()  # runs once, then unregisters itself
+        self._workdir = self._remove_workdir = self._detector_file = None
 
     def _command(self, seed: int) -> list[str]:
         binary = sumo_binary("sumo-gui" if self.options.gui else "sumo")
@@ -160,7 +323,7 @@ class SumoSession:
             command += ["--additional-files", str(self._detector_file)]
         return command + self.options.command_tail()
 
-    def _write_detectors(self) -> Path | None:
+    def _write_detectors(self, workdir: Path) -> Path | None:
         """E1 loops at mid-length of every lane of every observed link, period = interval."""
         if not self.scenario.observed_links:
             return None
@@ -175,11 +338,59 @@ class SumoSession:
                     f"lane={quoteattr(lane_id)} pos=\"{edge.length / 2:.2f}\" "
                     f"period=\"{period}\" file=\"NUL\"/>")
         lines.append("</additional>")
-        path = self._workdir / "detectors.add.xml"
+        path = workdir / "detectors.add.xml"
         path.write_text("\n".join(lines) + "\n", encoding="utf-8")
         return path
 
     # -- control -------------------------------------------------------------------------------
+
+    def insert_interval(self, k: int, counts: Sequence[int] | np.ndarray,
+                        ratios: Sequence[Sequence[float] | np.ndarray]) -> dict[str, list[float]]:
+        """Insert the vehicles of every OD departing in demand interval ``k``.
+
+        ``counts[i]`` vehicles of OD ``i`` (scenario order) are scheduled evenly over
+        ``[k * interval, (k + 1) * interval)`` s (:func:`~transrl_sumo.demand.departure_times`),
+        split over the OD's paths by largest remainder of ``ratios[i]`` (one weight >= 0 per
+        path, normalised here; every OD needs its own, controlled or not) and interleaved so
+        the paths mix evenly in time (:mod:`transrl_sumo.actions`). Vehicle ``j`` of OD ``od``
+        is named ``{od}.{k}.{j}``. Vehicles are handed to SUMO in order of departure (ties:
+        scenario OD order), the order a route file would have, so a replay with the ``sumo``
+        binary draws the same random vehicle parameters and reproduces the episode.
+
+        Returns:
+            The ratios applied, per OD id (as given, as floats).
+
+        Raises:
+            ValueError: on a wrong number of ODs, paths or counts, a negative or fractional
+                count, a negative or non-finite ratio, all-zero ratios for an OD with vehicles,
+                or an interval outside the horizon or already begun.
+        """
+        ods, timing = self.scenario.ods, self.scenario.timing
+        counts = np.asarray(counts)
+        if counts.shape != (len(ods),) or len(ratios) != len(ods):
+            raise ValueError(f"need one count and one ratio vector for each of the {len(ods)} "
+                             f"ODs, got {counts.shape} counts and {len(ratios)} ratio vectors")
+        if np.any(counts < 0) or np.any(counts != np.round(counts)):
+            raise ValueError(f"vehicle counts must be non-negative integers, got {counts}")
+        if not 0 <= k < timing.intervals:
+            raise ValueError(f"interval {k} is outside 0..{timing.intervals - 1}")
+        interval = timing.interval
+        applied, batches = {}, []
+        for i, od in enumerate(ods):
+            n = int(counts[i])
+            weights = _path_weights(od.id, od.n_paths, ratios[i], n)
+            paths = interleave(largest_remainder(n, weights)) if n else np.zeros(0, np.int64)
+            departs = departure_times(n, k * interval, interval)
+            batches += [(int(t), i, j, int(p))
+                        for j, (t, p) in enumerate(zip(departs, paths, strict=True))]
+            applied[od.id] = [float(r) for r in weights]
+        batches.sort()
+        self.add_vehicles(
+            [ods[i].id for _, i, _, _ in batches],
+            np.array([p for *_, p in batches], dtype=np.int64),
+            np.array([t for t, *_ in batches], dtype=np.int64),
+            [f"{k}.{j}" for _, _, j, _ in batches])
+        return applied
 
     def add_vehicles(self, od_ids: list[str], path_indices: np.ndarray, departs: np.ndarray,
                      tags: list[str]) -> None:
@@ -291,7 +502,9 @@ class SumoSession:
 
     @property
     def detector_file(self) -> Path | None:
-        """The additional file defining the E1 loops of the observed links."""
+        """The additional file defining the E1 loops of the observed links (None without
+        observed links); it exists until :meth:`close`."""
+        self._create_workdir()
         return self._detector_file
 
     def vehicles_in_network(self) -> int:
