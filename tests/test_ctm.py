@@ -350,22 +350,29 @@ def test_loading_is_bit_identical_to_the_recorded_reference(case: str) -> None:
 
 
 def test_a_horizon_too_long_for_memory_is_a_scenario_error(make_scenario) -> None:
-    """10^9 s of clearance at dt = 5 s: 2 * 10^8 steps x (2 x 6 count columns + 2 paths) of
-    float64 = 20.9 GiB, far above the limit; the error names the file, size and remedy."""
-    directory = make_scenario(tiny_toml(clearance="clearance = 1000000000"))
+    """The longest episode scenario.toml accepts (7 days: 604 560 s of clearance after the
+    tiny scenario's 240 s) at dt = 0.005 s: 120 960 000 steps x (2 x 6 count columns + 2 paths)
+    of float64 = 12.6 GiB, above the limit; the error names the file, size and remedy."""
+    directory = make_scenario(tiny_toml(clearance="clearance = 604560"))
     scenario = resolve_scenario(directory)
-    with pytest.raises(ScenarioError, match=r"CTM would need 20\.9 GiB for 200000048 steps x "
+    with pytest.raises(ScenarioError, match=r"CTM would need 12\.6 GiB for 120960000 steps x "
                                             r"6 links \(origin queues included\), 2 paths "
                                             r"\(limit 8 GiB\); raise dt or shorten "
                                             r"timing\.clearance") as error:
-        build_ctm(scenario)
+        build_ctm(scenario, CTMConfig(dt=0.005))
     assert error.value.path == directory / "scenario.toml"
     with pytest.raises(ScenarioError, match="CTM would need"):
-        CTMLoader(scenario)
-    # dt = 15 s: 6.95 GiB, under the limit; recording the 8 cells too (10.9 GiB) is refused
-    # when loading, before anything is allocated
-    network = build_ctm(scenario, CTMConfig(dt=15.0))
+        CTMLoader(scenario, CTMConfig(dt=0.005))
+    # dt = 0.01 s: 6.3 GiB, under the limit; recording the cells too is refused when loading,
+    # before anything is allocated
+    network = build_ctm(scenario, CTMConfig(dt=0.01))
     check_network_memory(network, record_cells=False)
-    with pytest.raises(ScenarioError, match=r"10\.9 GiB for 66666683 steps x .*, 8 cells"):
+    with pytest.raises(ScenarioError, match=rf"GiB for 60480000 steps x .*, "
+                                            rf"{network.n_cells} cells"):
         load(network, np.zeros((1, 4)), [np.full((4, 2), 0.5)], record_cells=True)
+    # a scenario built in code has no bound on its clearance: 10^9 s at dt = 5 s
+    huge = hand_scenario(BOTTLENECK, [["up", "bn", "down"]], [1000.0] * 2, clearance=10**9)
+    with pytest.raises(ScenarioError, match=r"13\.4 GiB for 200000120 steps x 4 links "
+                                            r"\(origin queues included\), 1 path \("):
+        build_ctm(huge)
     assert MAX_LOADING_BYTES == 8 * 2**30

@@ -217,3 +217,23 @@ def test_runner_with_named_policies(tiny_env) -> None:
     assert result.ttt != split.ttt
     with pytest.raises(UsageError):
         make_policy("constant:0.9,0.3", scenario)
+
+
+def test_uncontrolled_od_keeps_its_baseline_ratios(make_scenario) -> None:
+    side = ('[[od]]\nid = "side"\norigin = "in"\ndestination = "out"\n'
+            'demand = [300.0, 300.0, 300.0, 300.0]\n'
+            'paths = [["in", "a", "out"], ["in", "b1", "b2", "out"]]\n'
+            'controlled = false\nbaseline = [0.25, 0.75]\n\n[observe]')
+    scenario = load_scenario(make_scenario(tiny_toml(**{"[observe]": side})))
+    env = RoutingEnv(scenario, EnvConfig(beta=0.0))
+    assert env.action_space.shape == (1,)  # only 'main' is decided
+    infos, _ = _run(env, 1.0, seed=0, options={"demand": "mean"})
+    env.close()
+    on_path = {}
+    for _, route, _ in env.session.vehicles:
+        on_path[route] = on_path.get(route, 0) + 1
+    # mean demand of 'side': 5 per interval, (0.25, 0.75) by largest remainder: (1, 4)
+    assert all(info["applied_ratios"]["side"] == [0.25, 0.75] for info in infos)
+    assert all(info["applied_ratios"]["main"] == [1.0, 0.0] for info in infos)
+    assert (on_path["side/0"], on_path["side/1"]) == (4, 16)
+    assert on_path["main/0"] == 75 and "main/1" not in on_path

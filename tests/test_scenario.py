@@ -114,3 +114,52 @@ def test_resolve_bundled_name_or_path() -> None:
     assert scenario_directory("two-route").name == "two-route"
     with pytest.raises(UsageError, match="unknown network 'nope'"):
         resolve_scenario("nope")
+
+
+@pytest.mark.parametrize(("replace", "message"), [
+    ({"interval =": "interval = 700000"},
+     "timing.interval must be at most 604800 s (7 days, the longest episode), got 700000"),
+    ({"clearance": "clearance = 604800"},
+     "timing: horizon (interval x intervals = 240 s) + clearance (604800 s) = 605040 s exceeds "
+     "604800 s"),
+    ({"demand": "demand = [600.0, 1e6, 1800.0, 300.0]"},
+     "od[0].demand[1] must be at most 100000 veh/h, got 1e+06"),
+    ({"scale": "scale = 1e9"}, "reward.scale must be at most 1e+06 veh, got 1e+09"),
+    ({"paths": "k = 50"}, "od[0].k must be at most 20 paths, got 50"),
+    ({"capacity": "capacity = 1e9"}, "links.a.capacity must be at most 5000 veh/h/lane"),
+    ({"capacity": "capacity = 1800.0\ndischarge_capacity = 9000.0"},
+     "links.a.discharge_capacity must be at most 5000 veh/h/lane, got 9000"),
+    ({"capacity": "capacity = 1800.0\njam_density = 1e4"},
+     "links.a.jam_density must be at most 500 veh/km/lane, got 10000"),
+    ({"capacity": "free_flow_speed = 0.5"},
+     "links.a.free_flow_speed must be in [1, 100] m/s, got 0.5"),
+    ({"capacity": "free_flow_speed = 1e9"},
+     "links.a.free_flow_speed must be in [1, 100] m/s, got 1e+09"),
+    ({"speed = ": "speed = 1e9"},
+     "incident[0] (crash): speed must be in (0, 12] m/s (the speed limit of 'b1'), got 1e+09"),
+    ({"speed = ": "speed = 0"},
+     "incident[0] (crash): speed must be in (0, 12] m/s (the speed limit of 'b1'), got 0"),
+    ({"end = ": "end = 5000"},
+     "incident[0] (crash): end must be at most the episode cut-off (840 s = horizon + "
+     "clearance), got 5000 s"),
+])
+def test_numbers_out_of_bounds_name_the_bound(make_scenario, replace, message) -> None:
+    directory = make_scenario(tiny_toml(**replace))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(directory)
+    text = str(info.value)
+    assert text.startswith(f"{directory / 'scenario.toml'}: {message}"), text
+    assert "\n" not in text
+
+
+@pytest.mark.parametrize(("speed", "shown"), [("0", "0"), ("0.5", "0.5"), ("250", "250")])
+def test_edge_speed_out_of_bounds_names_the_edges_file(make_scenario, speed, shown) -> None:
+    directory = make_scenario()
+    edges = directory / "tiny.edg.xml"
+    edges.write_text(edges.read_text().replace('"b2" from="n3" to="n2" numLanes="2" speed="12"',
+                                               f'"b2" from="n3" to="n2" numLanes="2" '
+                                               f'speed="{speed}"'))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(directory)
+    assert str(info.value) == (f"{edges}: edge 'b2' has speed {shown} m/s; edge speeds must be "
+                               "in [1, 100] m/s")

@@ -1,19 +1,40 @@
-"""Training runs: outputs, resume from a checkpoint, recovery from a killed SUMO worker."""
+"""Training runs: outputs, exact resume from checkpoints, signals, crashes, a killed SUMO worker.
+
+The exactness tests compare a run with an uninterrupted reference (SAC, 2 workers, 6 episodes
+on the tiny scenario) on every column of episodes.csv except wall_seconds, and on the final
+policy parameters.
+"""
 
 from __future__ import annotations
 
 import json
+import logging
 import os
+import shutil
 import signal
 from pathlib import Path
 
 import pandas as pd
 import pytest
+import torch as th
 
 from tests.conftest import TINY
 from transrl_sumo.cli import main
+from transrl_sumo.errors import TransRLError
+from transrl_sumo.rl import checkpoint as checkpoint_module
+from transrl_sumo.rl.baselines import ALGORITHMS, AlgorithmChoice
+from transrl_sumo.rl.checkpoint import CheckpointStore
 from transrl_sumo.rl.teacher import TeacherConfig, load_teacher
-from transrl_sumo.rl.training import TrainConfig, train
+from transrl_sumo.rl.training import (
+    RUN_FILES,
+    TrainConfig,
+    TrainingInterrupted,
+    checkpoint_due,
+    planned_episodes,
+    train,
+)
+from transrl_sumo.rl.vec_env import SeedSchedule
+from transrl_sumo.sumo import RoutingEnv
 
 QUICK_TEACHER = TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=100)
 
@@ -24,29 +45,249 @@ def _config(**kwargs) -> TrainConfig:
     return TrainConfig(**{**values, **kwargs})
 
 
+def _sac(**kwargs) -> TrainConfig:
+    """The reference configuration (checkpoint period aside: it must not change results)."""
+    return _config(**{"algo": "sac", "episodes": 6, "ue_check": False, **kwargs})
+
+
+def _ppo(**kwargs) -> TrainConfig:
+    """PPO with one worker: rollouts of 2 episodes (episodes_per_update)."""
+    return _config(**{"algo": "ppo", "episodes": 6, "n_envs": 1, "ue_check": False, **kwargs})
+
+
+def _latest(run: Path) -> str:
+    return (run / "checkpoints" / "latest").read_text().strip()
+
+
+def _assert_same_run(run: Path, reference: Path, algo: str = "sac") -> None:
+    """Identical episodes.csv but for wall-clock times, identical final policy parameters."""
+    ours = pd.read_csv(run / "episodes.csv").drop(columns="wall_seconds")
+    theirs = pd.read_csv(reference / "episodes.csv").drop(columns="wall_seconds")
+    pd.testing.assert_frame_equal(ours, theirs, check_exact=True)
+    mine = ALGORITHMS[algo].load(run / "model.zip", device="cpu").policy.state_dict()
+    other = ALGORITHMS[algo].load(reference / "model.zip", device="cpu").policy.state_dict()
+    assert mine.keys() == other.keys()
+    assert all(th.equal(mine[k], other[k]) for k in mine)
+
+
+@pytest.fixture(scope="module")
+def sac_reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An uninterrupted SAC run: 2 workers, 6 episodes, only the final checkpoint."""
+    run = tmp_path_factory.mktemp("sac_reference")
+    train(str(TINY), _sac(checkpoint_episodes=6), run)
+    return run
+
+
+@pytest.fixture(scope="module")
+def ppo_reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run = tmp_path_factory.mktemp("ppo_reference")
+    train(str(TINY), _ppo(checkpoint_episodes=6), run)
+    return run
+
+
 def test_train_writes_model_teacher_episodes_and_ue_check(tmp_path: Path) -> None:
     episodes = train(str(TINY), _config(), tmp_path)
     assert list(episodes["episode"]) == [0, 1, 2, 3]
+    assert list(episodes["seed"]) == [0, 1, 2, 3]  # row k has seed seed + k
     assert {"seed", "return", "ttt", "ue_ttt", "worse_than_ue"} <= set(episodes.columns)
     assert (episodes["worse_than_ue"] == (episodes["ttt"] > episodes["ue_ttt"])).all()
-    for name in ("model.zip", "teacher.pt", "teacher.json", "config.json",
-                 "reward_baseline.json", "episodes.csv", "checkpoints/state.json"):
+    for name in ("model.zip", "teacher.pt", "teacher.json", "config.json", "finished.json",
+                 "reward_baseline.json", "episodes.csv", "checkpoints/latest"):
         assert (tmp_path / name).exists(), name
     meta = json.loads((tmp_path / "teacher.json").read_text())
     assert meta["source_policy"] == "pre-dso" and meta["imitation_mse"] < 0.05
     assert float(load_teacher(tmp_path / "teacher.pt").sigma) == pytest.approx(0.1)
     baselines = json.loads((tmp_path / "reward_baseline.json").read_text())
-    assert len(baselines) == 2 and sum(b["episodes"] for b in baselines) >= 4
+    assert [b["episodes"] for b in baselines] == [2, 2]  # each worker ran 2 of the 4
+    state = json.loads((tmp_path / "checkpoints" / _latest(tmp_path) / "state.json").read_text())
+    assert (state["episodes"], state["timesteps"]) == (4, 16)  # 4 steps per tiny episode
 
 
-def test_resume_continues_from_the_last_checkpoint(tmp_path: Path) -> None:
-    train(str(TINY), _config(episodes=4, algo="sac", ue_check=False), tmp_path)
-    state = json.loads((tmp_path / "checkpoints" / "state.json").read_text())
-    assert state == {"episodes": 4, "timesteps": 16}
-    episodes = train(str(TINY), _config(episodes=8, algo="sac", ue_check=False), tmp_path,
-                     resume=True)
-    assert list(episodes["episode"]) == list(range(8))
-    assert json.loads((tmp_path / "checkpoints" / "state.json").read_text())["episodes"] == 8
+def test_checkpoints_fall_on_round_boundaries() -> None:
+    def written(boundaries: range, every: int) -> list[int]:
+        saved, out = 0, []
+        for episodes in boundaries:
+            if checkpoint_due(saved, episodes, every):
+                saved = episodes
+                out.append(episodes)
+        return out
+
+    assert written(range(2, 9, 2), 3) == [4, 6]  # n_envs=2, every 3 (+ the final one at 8)
+    assert written(range(1, 7), 2) == [2, 4, 6]
+    assert written(range(4, 41, 4), 10) == [12, 20, 32, 40]  # PPO rollouts of 4 episodes
+    assert planned_episodes(_sac(episodes=5), AlgorithmChoice("sac")) == 6
+    assert planned_episodes(_ppo(episodes=5, n_envs=2), AlgorithmChoice("ppo")) == 8
+
+
+def test_seed_schedule_ignores_seeds_given_to_reset() -> None:
+    env = SeedSchedule(RoutingEnv(str(TINY)), seed=10, index=1, n_envs=2, first_round=3)
+    try:
+        _, first = env.reset(seed=999)  # SB3 passes the model's seed after load: ignored
+        _, second = env.reset()
+    finally:
+        env.close()
+    assert (first["episode_seed"], second["episode_seed"]) == (10 + 3 * 2 + 1, 10 + 4 * 2 + 1)
+
+
+def test_extending_a_finished_run_equals_the_longer_run(tmp_path: Path,
+                                                        sac_reference: Path) -> None:
+    train(str(TINY), _sac(episodes=4), tmp_path)
+    assert _latest(tmp_path) == "episodes-000004"
+    episodes = train(str(TINY), _sac(episodes=6), tmp_path, resume=True)
+    assert list(episodes["seed"]) == list(range(6))
+    _assert_same_run(tmp_path, sac_reference)
+
+
+def test_sigterm_writes_a_checkpoint_and_resume_is_exact(tmp_path: Path,
+                                                         sac_reference: Path) -> None:
+    def terminate(done: int) -> None:
+        if done == 1:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    with pytest.raises(TrainingInterrupted, match="SIGTERM after 2 episodes"):
+        train(str(TINY), _sac(checkpoint_episodes=3), tmp_path, progress=terminate)
+    # not due by the period (3), written because of the signal at the next round boundary
+    assert _latest(tmp_path) == "episodes-000002"
+    assert (tmp_path / "config.json").exists() and not (tmp_path / "finished.json").exists()
+    (tmp_path / "episodes.csv").unlink()  # documented fallback: rebuilt from the checkpoint
+    train(str(TINY), _sac(checkpoint_episodes=3), tmp_path, resume=True)
+    _assert_same_run(tmp_path, sac_reference)
+
+
+def test_a_killed_sumo_worker_is_recovered_with_the_same_rows(
+        tmp_path: Path, sac_reference: Path, caplog: pytest.LogCaptureFixture) -> None:
+    killed = []
+
+    def kill_once(done: int) -> None:
+        if done == 4 and not killed:  # the checkpoint at 4 fails: recovered from the one at 2
+            victim = _worker_pids()[0]
+            os.kill(victim, signal.SIGKILL)
+            killed.append(victim)
+
+    with caplog.at_level(logging.WARNING, logger="transrl_sumo.rl.training"):
+        episodes = train(str(TINY), _sac(), tmp_path, progress=kill_once)
+    assert killed
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "\n" not in warnings[0]
+    assert "restarted the workers from the checkpoint after 2 episodes" in warnings[0]
+    assert list(episodes["seed"]) == list(range(6))
+    _assert_same_run(tmp_path, sac_reference)
+
+
+@pytest.mark.parametrize("part", ["replay_buffer.pkl", "latest"])
+def test_a_crash_inside_a_checkpoint_keeps_the_previous_one(
+        tmp_path: Path, sac_reference: Path, monkeypatch: pytest.MonkeyPatch, part: str) -> None:
+    write_part = checkpoint_module._write_part
+    calls = []
+
+    def crash_on_second(path: Path, data: bytes) -> None:
+        calls.append(path.name)
+        if path.name == part and calls.count(part) == 2:
+            raise OSError("disk full (simulated)")
+        write_part(path, data)
+
+    monkeypatch.setattr(checkpoint_module, "_write_part", crash_on_second)
+    with pytest.raises(OSError, match="simulated"):
+        train(str(TINY), _sac(), tmp_path)
+    monkeypatch.undo()
+    assert _latest(tmp_path) == "episodes-000002"
+    assert CheckpointStore(tmp_path / "checkpoints").latest().episodes == 2  # verified whole
+    assert (tmp_path / "config.json").exists()
+    train(str(TINY), _sac(), tmp_path, resume=True)
+    _assert_same_run(tmp_path, sac_reference)
+
+
+def test_ppo_resume_after_an_interrupt_is_exact(tmp_path: Path, ppo_reference: Path) -> None:
+    def interrupt(done: int) -> None:
+        if done == 3:  # mid-rollout, like a second Ctrl-C: stop at once, keep the last one
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(str(TINY), _ppo(), tmp_path, progress=interrupt)
+    assert _latest(tmp_path) == "episodes-000002"  # rollout boundaries: 2, 4, 6
+    train(str(TINY), _ppo(), tmp_path, resume=True)
+    _assert_same_run(tmp_path, ppo_reference, algo="ppo")
+
+
+def _snapshot(directory: Path) -> dict[str, tuple[bytes, int]]:
+    return {str(p.relative_to(directory)): (p.read_bytes(), p.stat().st_mtime_ns)
+            for p in sorted(directory.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture
+def finished_run(tmp_path: Path, sac_reference: Path) -> Path:
+    run = tmp_path / "run"
+    shutil.copytree(sac_reference, run)
+    return run
+
+
+@pytest.mark.parametrize("change", [{"algo": "ppo"}, {"seed": 1}, {"n_envs": 1},
+                                    {"beta": 0.2}])
+def test_resume_with_another_configuration_is_refused_before_writing(
+        finished_run: Path, change: dict) -> None:
+    before = _snapshot(finished_run)
+    with pytest.raises(TransRLError) as error:
+        train(str(TINY), _sac(**change), finished_run, resume=True)
+    message = str(error.value)
+    assert "\n" not in message and "--resume" in message and next(iter(change)) in message
+    assert _snapshot(finished_run) == before
+
+
+def test_resume_cli_with_another_algo_is_one_line(finished_run: Path, capsys) -> None:
+    before = _snapshot(finished_run)
+    code = main(["train", str(TINY), "--algo", "ppo", "--episodes", "6", "--n-envs", "2",
+                 "--no-ue-check", "--resume", "--out", str(finished_run)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "train.algo: 'sac' there, 'ppo' here" in err
+    assert _snapshot(finished_run) == before
+
+
+def test_resuming_a_finished_run_returns_its_table_without_training(finished_run: Path) -> None:
+    before = _snapshot(finished_run)
+    episodes = train(str(TINY), _sac(checkpoint_episodes=3), finished_run, resume=True)
+    assert len(episodes) == 6
+    assert _snapshot(finished_run) == before
+
+
+def _truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+
+@pytest.mark.parametrize("damage", ["state.json truncated", "model.zip truncated",
+                                    "episodes.csv deleted", "latest garbled",
+                                    "config.json truncated"])
+def test_a_damaged_checkpoint_is_a_one_line_error(finished_run: Path, damage: str) -> None:
+    name, how = damage.split()
+    checkpoint = finished_run / "checkpoints" / _latest(finished_run)
+    path = {"latest": finished_run / "checkpoints" / "latest",
+            "config.json": finished_run / "config.json"}.get(name, checkpoint / name)
+    if how == "truncated":
+        _truncate(path)
+    elif how == "deleted":
+        path.unlink()
+    else:
+        path.write_text("../../etc\n")
+    before = _snapshot(finished_run)
+    with pytest.raises(TransRLError) as error:  # 8 episodes: not finished, must load it
+        train(str(TINY), _sac(episodes=8), finished_run, resume=True)
+    message = str(error.value)
+    assert "\n" not in message and str(path) in message
+    assert _snapshot(finished_run) == before
+
+
+@pytest.mark.parametrize("how", ["exception", "two signals"])
+def test_a_failed_train_leaves_no_stray_files(tmp_path: Path, how: str) -> None:
+    def fail(done: int) -> None:
+        if how == "exception":
+            raise RuntimeError("boom")
+        os.kill(os.getpid(), signal.SIGINT)  # the first is deferred, the second stops at once
+        os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises((RuntimeError, KeyboardInterrupt)):
+        train(str(TINY), _ppo(), tmp_path, progress=fail)
+    assert not [name for name in RUN_FILES if (tmp_path / name).exists()]
+    assert not (tmp_path / "checkpoints").exists() and not (tmp_path / "tensorboard").exists()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
 
 
 def _worker_pids() -> list[int]:
@@ -57,21 +298,6 @@ def _worker_pids() -> list[int]:
     pids = [p for p in os.listdir("/proc") if p.isdigit()]
     servers = {int(p) for p in pids if parent(p) == os.getpid()}
     return [int(p) for p in pids if parent(p) in servers]
-
-
-def test_a_killed_sumo_worker_does_not_lose_the_run(tmp_path: Path) -> None:
-    killed = []
-
-    def kill_once(done: int) -> None:
-        if done == 2 and not killed:
-            victim = _worker_pids()[0]
-            os.kill(victim, signal.SIGKILL)
-            killed.append(victim)
-
-    episodes = train(str(TINY), _config(episodes=6, algo="sac", ue_check=False), tmp_path,
-                     progress=kill_once)
-    assert killed
-    assert len(episodes) >= 6 and (tmp_path / "model.zip").exists()
 
 
 def test_train_cli_prints_summary(tmp_path: Path, capsys) -> None:

@@ -1,16 +1,181 @@
 """Command line: parse, call library functions, print. No logic lives here.
 
-Errors caused by input (:class:`TransRLError`) print one line on stderr and exit with code 2.
+Options are built from the configuration dataclasses (:mod:`transrl_sumo.settings`): the flag
+from the field's name (or the command's table below), help, bounds and text parser from the
+field. argparse gets no default: an option not given is not passed, so the dataclass default
+applies, and a default lives only in its dataclass. Every option is validated (by the
+dataclasses) and the output directory checked before any simulation or training starts.
+
+Errors caused by input (:class:`TransRLError`, argparse's own) print ONE line on stderr,
+``transrl-sumo: error: ...``, and exit with code 2; an error on a field the command exposes
+names the flag (``--sigma must be ...``). ``--verbose`` adds the traceback and any detail.
+Warnings the library logs (``logging.getLogger(__name__).warning``) print as one line each,
+``transrl-sumo: warning: ...``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses
 import json
+import logging
 import sys
-from collections.abc import Sequence
+import traceback
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any, NoReturn
 
-from transrl_sumo.errors import TransRLError
+from transrl_sumo.errors import TransRLError, UsageError
+from transrl_sumo.settings import (
+    MAX_EPISODES,
+    SEED_MAX,
+    Setting,
+    SettingError,
+    default_of,
+    seed_setting,
+    setting,
+    settings_of,
+    validate,
+)
+
+PROG = "transrl-sumo"
+NETWORK_HELP = "bundled network name or scenario directory"
+
+
+# -- configuration of the one command that has no library dataclass --------------------------
+
+
+@dataclass(frozen=True)
+class SimulateConfig:
+    """What ``transrl-sumo simulate`` runs (the environment is :class:`EnvConfig`)."""
+
+    policy: str = setting("shortest", help="the policy: shortest, constant:R1,R2,..., pre-dso, "
+                          "dso, ue, ue-ctm, so-sumo or PATH/model.zip", metavar="P")
+    episodes: int = setting(1, help="episodes to run", low=1, high=MAX_EPISODES)
+    seed: int = seed_setting(0, help="seed of the first episode (then seed + 1, ...)")
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if self.seed + self.episodes - 1 > SEED_MAX:
+            raise SettingError(SimulateConfig, "episodes",
+                               f"must be <= {SEED_MAX - self.seed + 1} with seed {self.seed} "
+                               f"(episode seeds run to seed + episodes - 1 <= {SEED_MAX}), "
+                               f"got {self.episodes}")
+
+
+# -- argparse, one line per error --------------------------------------------------------------
+
+
+class CommandLineError(UsageError):
+    """argparse refused the command line (unknown option, missing or malformed value)."""
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (no usage block): they raise
+    :class:`CommandLineError`, which :func:`main` prints. ``--help`` works as usual."""
+
+    def error(self, message: str) -> NoReturn:
+        raise CommandLineError(message)
+
+
+@dataclass(frozen=True)
+class Option:
+    """A command-line option bound to a configuration field."""
+
+    owner: type
+    name: str
+    flag: str
+
+    @property
+    def dest(self) -> str:
+        return f"{self.owner.__name__}.{self.name}"
+
+
+def add_settings(parser: argparse.ArgumentParser, owner: type, names: Iterable[str], *,
+                 flags: dict[str, str] | None = None,
+                 required: Iterable[str] = ()) -> list[Option]:
+    """Add one option per field ``names`` of the dataclass ``owner``; returns the bindings.
+
+    The flag is ``flags[name]`` or ``--name-with-dashes`` (a boolean field that is on by
+    default becomes ``--no-name``); a field without default, or listed in ``required``, is a
+    required option. No default is given to argparse (see the module docstring).
+    """
+    fields = settings_of(owner)
+    flags = flags or {}
+    required = set(required)
+    options = []
+    for name in names:
+        field, meta = fields[name]
+        default = default_of(field)
+        must = name in required or default is dataclasses.MISSING
+        if meta.boolean:
+            flag = flags.get(name) or ("--no-" if default else "--") + name.replace("_", "-")
+            parser.add_argument(flag, dest=f"{owner.__name__}.{name}", action="store_const",
+                                const=not default, default=argparse.SUPPRESS,
+                                help=_escape(f"{'turn off: ' if default else ''}{meta.help}"))
+        else:
+            flag = flags.get(name) or "--" + name.replace("_", "-")
+            metavar = meta.metavar or (None if meta.choices and meta.parse is None
+                                       else flag.lstrip("-").upper().replace("-", "_"))
+            parser.add_argument(
+                flag, dest=f"{owner.__name__}.{name}", type=_converter(meta),
+                action="append" if meta.repeat else "store", required=must,
+                choices=meta.choices if meta.parse is None else None, metavar=metavar,
+                default=argparse.SUPPRESS, help=_help(meta, None if must else default))
+        options.append(Option(owner, name, flag))
+    return options
+
+
+def given(args: argparse.Namespace, owner: type) -> dict[str, Any]:
+    """The values of ``owner``'s fields given on the command line (by field name)."""
+    values = {}
+    for option in getattr(args, "_options", ()):
+        if option.owner is owner and hasattr(args, option.dest):
+            value = getattr(args, option.dest)
+            values[option.name] = tuple(value) if isinstance(value, list) else value
+    return values
+
+
+def config(args: argparse.Namespace, owner: type, **extra: Any) -> Any:
+    """An ``owner`` instance from the options given (its defaults for the others)."""
+    return owner(**given(args, owner), **extra)
+
+
+def _converter(meta: Setting) -> Callable[[str], Any]:
+    """argparse ``type``: the field's ``parse`` (or int/float/str); errors name the bound."""
+
+    def convert(text: str) -> Any:
+        try:
+            if meta.parse is not None:
+                return meta.parse(text)
+            if text in meta.special:
+                return text
+            if meta.integer:
+                return int(text)
+            return float(text) if meta.number else text
+        except (ValueError, TransRLError) as exc:
+            problem = str(exc) if meta.parse is not None else f"must be {meta.expected()}"
+            if meta.parse is None:
+                problem += f", got {text!r}"
+            raise argparse.ArgumentTypeError(problem) from None
+
+    return convert
+
+
+def _help(meta: Setting, default: Any) -> str:
+    """The field's help, its bounds and its default (unless None or empty)."""
+    text = meta.help + (f"; {meta.bounds()}" if meta.bounds() else "")
+    if default is not None and default != ():
+        text += f" (default: {default})"
+    return _escape(text)
+
+
+def _escape(text: str) -> str:
+    return text.replace("%", "%%")
+
+
+# -- commands -----------------------------------------------------------------------------------
 
 
 def _counter(total: int, label: str, unit: str):
@@ -35,6 +200,10 @@ def _counter(total: int, label: str, unit: str):
     return update, close
 
 
+def options_networks(parser: argparse.ArgumentParser) -> list[Option]:
+    return []
+
+
 def cmd_networks(args: argparse.Namespace) -> None:
     from transrl_sumo.scenario import bundled_networks
 
@@ -42,29 +211,38 @@ def cmd_networks(args: argparse.Namespace) -> None:
         print(f"{network.name:<12} {network.description}")
 
 
-def _assignment_context(args: argparse.Namespace):
-    from transrl_sumo.assignment import parse_mismatch
+def options_simulate(parser: argparse.ArgumentParser) -> list[Option]:
     from transrl_sumo.policies import AssignmentContext
+    from transrl_sumo.sumo.env import EnvConfig
 
-    return AssignmentContext(mismatch=parse_mismatch(args.mismatch),
-                             mismatch_seed=args.mismatch_seed)
+    parser.add_argument("network", help=NETWORK_HELP)
+    options = add_settings(parser, SimulateConfig, ["policy", "episodes", "seed"])
+    options += add_settings(parser, EnvConfig, ["beta", "incidents"],
+                            flags={"incidents": "--incident"})
+    parser.add_argument("--json", action="store_true", help="one JSON object per episode")
+    parser.add_argument("--gui", action="store_true", help="run sumo-gui (needs a display)")
+    parser.add_argument("--sumo-args", default="", metavar="ARGS",
+                        help='extra SUMO options, e.g. "--statistic-output s.xml"')
+    return options + add_settings(parser, AssignmentContext, ["mismatch", "mismatch_seed"])
 
 
 def cmd_simulate(args: argparse.Namespace) -> None:
+    from transrl_sumo.policies import AssignmentContext
     from transrl_sumo.policies.rollout import run_episodes, summarise
     from transrl_sumo.rl.learned import policy_from_spec
     from transrl_sumo.scenario import resolve_scenario
     from transrl_sumo.sumo import EnvConfig, RoutingEnv, SumoOptions
 
-    if args.episodes < 1:
-        raise _usage("--episodes must be at least 1")
+    run = config(args, SimulateConfig)
+    context = config(args, AssignmentContext)
+    env_config = config(args, EnvConfig,
+                        sumo=SumoOptions.from_string(args.sumo_args, gui=args.gui))
     scenario = resolve_scenario(args.network)
-    policy = policy_from_spec(args.policy, scenario, _assignment_context(args))
-    sumo = SumoOptions.from_string(args.sumo_args, gui=args.gui)
-    env = RoutingEnv(scenario, EnvConfig(beta=args.beta, incidents=tuple(args.incident),
-                                         sumo=sumo))
-    update, close = _counter(args.episodes, f"simulate {scenario.name}", "ep")
-    seeds = [args.seed + i for i in range(args.episodes)]
+    env_config.check_scenario(scenario)
+    policy = policy_from_spec(run.policy, scenario, context)
+    env = RoutingEnv(scenario, env_config)
+    update, close = _counter(run.episodes, f"simulate {scenario.name}", "ep")
+    seeds = [run.seed + i for i in range(run.episodes)]
     results = []
     try:
         for result in run_episodes(env, policy, seeds):
@@ -82,31 +260,43 @@ def cmd_simulate(args: argparse.Namespace) -> None:
         env.close()
     if not args.json:
         summary = summarise(results)
-        print(f"{policy.name} on {scenario.name}, beta={args.beta:g}: mean TTT "
+        print(f"{policy.name} on {scenario.name}, beta={env_config.beta:g}: mean TTT "
               f"{summary.mean_ttt / 3600:.1f} veh·h, SD {summary.sd_ttt / 3600:.1f} veh·h "
               f"over {summary.episodes} episode(s)")
 
 
-def cmd_solve(args: argparse.Namespace) -> None:
-    from pathlib import Path
+def options_solve(parser: argparse.ArgumentParser) -> list[Option]:
+    from transrl_sumo.assignment import AssignmentSpec
 
+    parser.add_argument("network", help=NETWORK_HELP)
+    options = add_settings(
+        parser, AssignmentSpec,
+        ["method", "model", "mismatch", "mismatch_seed", "demand_seed", "beta",
+         "max_iterations", "dt"],
+        flags={"mismatch_seed": "--seed", "demand_seed": "--demand",
+               "max_iterations": "--max-iter"}, required=["method"])
+    parser.add_argument("--no-cache", action="store_true", help="do not reuse a cached solve")
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="directory for ratios.csv, convergence.csv")
+    parser.add_argument("--json", action="store_true", help="print one JSON summary")
+    return options
+
+
+def cmd_solve(args: argparse.Namespace) -> None:
     from transrl_sumo.assignment import (
         AssignmentSpec,
         convergence_table,
-        parse_mismatch,
         ratios_table,
         solve_assignment,
     )
-    from transrl_sumo.io import atomic_write_text
+    from transrl_sumo.io import atomic_write_text, check_output_dir
     from transrl_sumo.scenario import resolve_scenario
 
+    spec = config(args, AssignmentSpec)
+    out = check_output_dir(args.out, "--out")
     scenario = resolve_scenario(args.network)
-    demand_seed = _demand_seed(args.demand)
-    spec = AssignmentSpec(method="due" if args.method == "ue" else "so", model=args.model,
-                          mismatch=parse_mismatch(args.mismatch), mismatch_seed=args.seed,
-                          demand_seed=demand_seed, beta=args.beta,
-                          max_iterations=args.max_iter, dt=args.dt)
-    update, close = _counter(args.max_iter, f"solve {args.method} on {args.model}", "it")
+    method = "ue" if spec.method == "due" else spec.method
+    update, close = _counter(spec.max_iterations, f"solve {method} on {spec.model}", "it")
 
     def progress(record) -> None:
         update(record.iteration + 1, gap=f"{record.gap:.4f}", ttt_h=f"{record.ttt / 3600:.1f}")
@@ -116,39 +306,50 @@ def cmd_solve(args: argparse.Namespace) -> None:
                                   on_iteration=progress)
     finally:
         close()
-    out = Path(args.out)
     atomic_write_text(out / "ratios.csv", ratios_table(scenario, result.ratios))
     atomic_write_text(out / "convergence.csv", convergence_table(result.history))
-    summary = {"network": scenario.name, "method": args.method, "model": args.model,
+    summary = {"network": scenario.name, "method": method, "model": spec.model,
                "ttt_model": result.ttt, "gap": result.gap, "iterations": len(result.history),
                "best_iteration": result.best_iteration, "seconds": result.seconds,
                "from_cache": result.from_cache, "out": str(out)}
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"{args.method} on {args.model} ({scenario.name}): TTT {result.ttt / 3600:.2f} "
+        print(f"{method} on {spec.model} ({scenario.name}): TTT {result.ttt / 3600:.2f} "
               f"veh·h, relative gap {result.gap:.4g}, {len(result.history)} iterations "
               f"(best {result.best_iteration}), {result.seconds:.1f} s"
               f"{' (cached)' if result.from_cache else ''}; wrote {out}/ratios.csv, "
               "convergence.csv")
 
 
+def options_train(parser: argparse.ArgumentParser) -> list[Option]:
+    from transrl_sumo.rl.training import TrainConfig
+
+    parser.add_argument("network", help=NETWORK_HELP)
+    options = add_settings(
+        parser, TrainConfig,
+        ["algo", "episodes", "sigma", "alpha", "beta", "seed", "n_envs", "mismatch",
+         "checkpoint_episodes", "sumo_iterations", "ue_check"],
+        flags={"checkpoint_episodes": "--checkpoint-every", "sumo_iterations": "--ue-iterations"},
+        required=["algo", "episodes"])
+    parser.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    parser.add_argument("--out", required=True, metavar="DIR", help="directory of the run")
+    return options
+
+
 def cmd_train(args: argparse.Namespace) -> None:
-    from transrl_sumo.assignment import parse_mismatch
+    from transrl_sumo.io import check_output_dir
     from transrl_sumo.rl.training import TrainConfig, train
 
-    alpha = args.alpha if args.alpha == "auto" else _float(args.alpha, "--alpha")
-    config = TrainConfig(algo=args.algo, episodes=args.episodes, sigma=args.sigma, alpha=alpha,
-                         beta=args.beta, seed=args.seed, n_envs=args.n_envs,
-                         mismatch=parse_mismatch(args.mismatch),
-                         checkpoint_episodes=args.checkpoint_every,
-                         ue_check=not args.no_ue_check, sumo_iterations=args.ue_iterations)
-    update, close = _counter(args.episodes, f"train {config.label}", "ep")
+    train_config = config(args, TrainConfig)
+    check_output_dir(args.out, "--out")
+    update, close = _counter(train_config.episodes, f"train {train_config.label}", "ep")
     try:
-        episodes = train(args.network, config, args.out, resume=args.resume, progress=update)
+        episodes = train(args.network, train_config, args.out, resume=args.resume,
+                         progress=update)
     finally:
         close()
-    summary = {"label": config.label, "episodes": len(episodes), "out": args.out,
+    summary = {"label": train_config.label, "episodes": len(episodes), "out": args.out,
                "mean_ttt_last_10": float(episodes["ttt"].tail(10).mean()),
                "mean_wall_seconds_per_episode": float(episodes["wall_seconds"].mean())}
     if "worse_than_ue" in episodes:
@@ -156,161 +357,178 @@ def cmd_train(args: argparse.Namespace) -> None:
     print(json.dumps(summary))
 
 
-def cmd_evaluate(args: argparse.Namespace) -> None:
-    from transrl_sumo.evaluation.evaluate import EvaluationConfig, evaluate
+def options_evaluate(parser: argparse.ArgumentParser) -> list[Option]:
+    from transrl_sumo.evaluation.evaluate import EvaluationConfig
+    from transrl_sumo.policies import AssignmentContext
 
-    policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
-    if not policies:
-        raise _usage("--policies needs at least one policy")
-    if args.episodes < 1 or args.workers < 1:
-        raise _usage("--episodes and --workers must be at least 1")
-    config = EvaluationConfig(policies=policies, episodes=args.episodes, seed=args.seed,
-                              beta=args.beta, incidents=tuple(args.incident),
-                              workers=args.workers, context=_assignment_context(args))
-    update, close = _counter(len(policies) * args.episodes, "evaluate", "ep")
-    try:
-        evaluate(args.network, config, args.out, progress=update)
-    finally:
-        close()
+    parser.add_argument("network", help=NETWORK_HELP)
+    options = add_settings(parser, EvaluationConfig,
+                           ["policies", "episodes", "seed", "beta", "incidents", "workers"],
+                           flags={"incidents": "--incident"})
+    options += add_settings(parser, AssignmentContext, ["mismatch", "mismatch_seed"])
+    parser.add_argument("--out", required=True, metavar="DIR", help="directory of the results")
+    return options
+
+
+def cmd_evaluate(args: argparse.Namespace) -> None:
     from pathlib import Path
 
-    print((Path(args.out) / "summary.md").read_text())
+    from transrl_sumo.evaluation.evaluate import EvaluationConfig, evaluate
+    from transrl_sumo.io import check_output_dir
+    from transrl_sumo.policies import AssignmentContext
+
+    context = config(args, AssignmentContext)
+    eval_config = config(args, EvaluationConfig, context=context)
+    out = check_output_dir(args.out, "--out")
+    update, close = _counter(len(eval_config.policies) * eval_config.episodes, "evaluate", "ep")
+    try:
+        evaluate(args.network, eval_config, out, progress=update)
+    finally:
+        close()
+    print((Path(out) / "summary.md").read_text())
+
+
+def options_reproduce(parser: argparse.ArgumentParser) -> list[Option]:
+    from transrl_sumo.evaluation.evaluate import EvaluationConfig
+    from transrl_sumo.reproduce import BUDGETS, MISMATCH
+
+    parser.add_argument("network", choices=tuple(MISMATCH))
+    parser.add_argument("--budget", choices=tuple(BUDGETS), default="small")
+    options = add_settings(parser, EvaluationConfig, ["workers"])
+    parser.add_argument("--out", default=None, metavar="DIR",
+                        help="default: runs/reproduce-NETWORK-BUDGET")
+    return options
 
 
 def cmd_reproduce(args: argparse.Namespace) -> None:
+    from transrl_sumo.evaluation.evaluate import EvaluationConfig
+    from transrl_sumo.io import check_output_dir
     from transrl_sumo.reproduce import reproduce
 
-    report = reproduce(args.network, args.budget, args.out, workers=args.workers,
+    if args.out is not None:
+        check_output_dir(args.out, "--out")
+    report = reproduce(args.network, args.budget, args.out, **given(args, EvaluationConfig),
                        log=lambda message: print(message, file=sys.stderr, flush=True))
     print(report.read_text())
 
 
-def _float(text: str, option: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise _usage(f"{option} must be a number or 'auto', got {text!r}") from None
+#: command -> (help, add its options, run it)
+COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], list[Option]],
+                          Callable[[argparse.Namespace], None]]] = {
+    "networks": ("list bundled networks", options_networks, cmd_networks),
+    "simulate": ("run a policy in SUMO for some episodes", options_simulate, cmd_simulate),
+    "solve": ("solve DUE or SO on the CTM or in SUMO", options_solve, cmd_solve),
+    "train": ("train TransRL, SAC or PPO on a network", options_train, cmd_train),
+    "evaluate": ("compare policies on common random demand", options_evaluate, cmd_evaluate),
+    "reproduce": ("run the whole study for a network", options_reproduce, cmd_reproduce),
+}
 
 
-def _demand_seed(text: str) -> int | None:
-    if text == "mean":
-        return None
-    if text.startswith("episode:"):
-        try:
-            return int(text.removeprefix("episode:"))
-        except ValueError:
-            pass
-    raise _usage(f"--demand must be 'mean' or 'episode:SEED', got {text!r}")
-
-
-def _usage(message: str) -> TransRLError:
-    from transrl_sumo.errors import UsageError
-
-    return UsageError(message)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="transrl-sumo",
-        description="Real-time system-optimal routing under uncertainty on SUMO.")
-    commands = parser.add_subparsers(dest="command", required=True)
-
-    networks = commands.add_parser("networks", help="list bundled networks")
-    networks.set_defaults(func=cmd_networks)
-
-    simulate = commands.add_parser("simulate", help="run a policy in SUMO for some episodes")
-    simulate.add_argument("network", help="bundled network name or scenario directory")
-    simulate.add_argument("--policy", default="shortest",
-                          help="shortest | constant:R1,R2,... (default: shortest)")
-    simulate.add_argument("--episodes", type=int, default=1)
-    simulate.add_argument("--seed", type=int, default=0, help="seed of the first episode")
-    simulate.add_argument("--beta", type=float, default=0.1,
-                          help="demand coefficient of variation (default 0.1)")
-    simulate.add_argument("--incident", action="append", default=[], metavar="NAME",
-                          help="apply the scenario's incident NAME (repeatable)")
-    simulate.add_argument("--json", action="store_true", help="one JSON object per episode")
-    simulate.add_argument("--gui", action="store_true", help="run sumo-gui (needs a display)")
-    simulate.add_argument("--sumo-args", default="", metavar="ARGS",
-                          help='extra SUMO options, e.g. "--statistic-output s.xml"')
-    _add_mismatch(simulate, "CTM mismatch for pre-dso and dso")
-    simulate.set_defaults(func=cmd_simulate)
-
-    solve = commands.add_parser("solve", help="solve DUE or SO on the CTM or in SUMO")
-    solve.add_argument("network", help="bundled network name or scenario directory")
-    solve.add_argument("--method", choices=["so", "ue"], required=True)
-    solve.add_argument("--model", choices=["ctm", "sumo"], default="ctm")
-    solve.add_argument("--mismatch", default=None, metavar="LOW:HIGH",
-                       help="perturb CTM speeds and capacities by 1 +- U[LOW, HIGH]")
-    solve.add_argument("--seed", type=int, default=0,
-                       help="seed of the mismatch (CTM) or of SUMO (default 0)")
-    solve.add_argument("--demand", default="mean", metavar="mean|episode:SEED",
-                       help="mean demand, or the demand of episode SEED (with --beta)")
-    solve.add_argument("--beta", type=float, default=0.1)
-    solve.add_argument("--max-iter", type=int, default=100)
-    solve.add_argument("--dt", type=float, default=5.0, help="CTM time step, s")
-    solve.add_argument("--no-cache", action="store_true", help="do not reuse a cached solve")
-    solve.add_argument("--out", required=True, help="directory for ratios.csv, convergence.csv")
-    solve.add_argument("--json", action="store_true", help="print one JSON summary")
-    solve.set_defaults(func=cmd_solve)
-
-    train = commands.add_parser("train", help="train TransRL, SAC or PPO on a network")
-    train.add_argument("network", help="bundled network name or scenario directory")
-    train.add_argument("--algo", choices=["transrl", "sac", "ppo"], required=True)
-    train.add_argument("--episodes", type=int, required=True)
-    train.add_argument("--sigma", type=float, default=0.1,
-                       help="TransRL unreliability parameter (teacher covariance diagonal)")
-    train.add_argument("--alpha", default="0.1", help="TransRL KL temperature or 'auto'")
-    train.add_argument("--beta", type=float, default=0.1)
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--n-envs", type=int, default=2, help="parallel SUMO workers")
-    train.add_argument("--mismatch", default=None, metavar="LOW:HIGH",
-                       help="CTM mismatch of the teacher's pre-DSO model")
-    train.add_argument("--checkpoint-every", type=int, default=10, metavar="EPISODES")
-    train.add_argument("--ue-iterations", type=int, default=30,
-                       help="MSA iterations of the SUMO UE used for the reliability check")
-    train.add_argument("--no-ue-check", action="store_true",
-                       help="skip comparing training episodes with UE")
-    train.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
-    train.add_argument("--out", required=True)
-    train.set_defaults(func=cmd_train)
-
-    evaluate = commands.add_parser("evaluate", help="compare policies on common random demand")
-    evaluate.add_argument("network", help="bundled network name or scenario directory")
-    evaluate.add_argument("--policies", required=True,
-                          help="comma-separated, e.g. ue,pre-dso,dso,runs/transrl/model.zip")
-    evaluate.add_argument("--episodes", type=int, default=100)
-    evaluate.add_argument("--seed", type=int, default=1000, help="seed of the first episode")
-    evaluate.add_argument("--beta", type=float, default=0.1)
-    evaluate.add_argument("--incident", action="append", default=[], metavar="NAME")
-    evaluate.add_argument("--workers", type=int, default=2)
-    _add_mismatch(evaluate, "CTM mismatch for pre-dso and dso")
-    evaluate.add_argument("--out", required=True)
-    evaluate.set_defaults(func=cmd_evaluate)
-
-    reproduce = commands.add_parser("reproduce", help="run the whole study for a network")
-    reproduce.add_argument("network", choices=["two-route", "corridor"])
-    reproduce.add_argument("--budget", choices=["smoke", "small", "paper"], default="small")
-    reproduce.add_argument("--workers", type=int, default=2)
-    reproduce.add_argument("--out", default=None, help="default: runs/reproduce-NETWORK-BUDGET")
-    reproduce.set_defaults(func=cmd_reproduce)
+def build_parser(commands: Iterable[str] | None = None) -> ArgumentParser:
+    """The parser; only ``commands`` get their options (all by default). Options need the
+    configuration classes, some of which import torch, so :func:`main` builds only the one
+    command it runs."""
+    wanted = set(COMMANDS if commands is None else commands)
+    parser = ArgumentParser(prog=PROG, description="Real-time system-optimal routing under "
+                            "uncertainty on SUMO.")
+    parser.add_argument("--verbose", action="store_true",
+                        help="on an error, show the traceback and the detail behind it")
+    subparsers = parser.add_subparsers(dest="command", required=True)
+    for name, (text, add_options, run) in COMMANDS.items():
+        command = subparsers.add_parser(name, help=text, description=text)
+        command.add_argument("--verbose", action="store_true", default=argparse.SUPPRESS,
+                             help=argparse.SUPPRESS)
+        options = add_options(command) if name in wanted else []
+        command.set_defaults(func=run, _options=options)
     return parser
 
 
-def _add_mismatch(parser: argparse.ArgumentParser, text: str) -> None:
-    parser.add_argument("--mismatch", default=None, metavar="LOW:HIGH", help=text)
-    parser.add_argument("--mismatch-seed", type=int, default=0)
+# -- errors and warnings on stderr, one line each ----------------------------------------------
+
+
+class LogLines(logging.Handler):
+    """Library log records on stderr, one line each: ``transrl-sumo: warning: ...``. With
+    ``verbose``, INFO records too, and further message lines and tracebacks."""
+
+    def __init__(self, verbose: bool = False) -> None:
+        super().__init__(logging.INFO if verbose else logging.WARNING)
+        self.verbose = verbose
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            first, *rest = record.getMessage().splitlines() or [""]
+            print(f"{PROG}: {record.levelname.lower()}: {first}", file=sys.stderr, flush=True)
+            if self.verbose:
+                for line in rest:
+                    print(f"    {line}", file=sys.stderr)
+                if record.exc_info:
+                    traceback.print_exception(*record.exc_info, file=sys.stderr)
+        except Exception:  # logging must never break the command
+            self.handleError(record)
+
+
+@contextlib.contextmanager
+def _log_lines(verbose: bool) -> Iterator[None]:
+    """Route the package's log records to :class:`LogLines` while a command runs."""
+    logger = logging.getLogger("transrl_sumo")
+    handler = LogLines(verbose)
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(handler.level)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+
+
+def _flag_message(exc: SettingError, options: Sequence[Option]) -> str:
+    """The error under the flag the user typed, if the command exposes that field."""
+    for option in options:
+        if option.owner is exc.owner and option.name == exc.field:
+            return f"{option.flag} {exc.problem}"
+    return str(exc)
+
+
+def _fail(message: str, exc: BaseException, verbose: bool) -> int:
+    """Print ``transrl-sumo: error: <first line>`` (traceback and detail with --verbose)."""
+    if verbose:
+        traceback.print_exception(exc, file=sys.stderr)
+    first, *rest = message.splitlines() or [""]
+    if rest and not verbose:
+        first += " (details with --verbose)"
+    print(f"{PROG}: error: {first}", file=sys.stderr)
+    if verbose:
+        for line in rest:
+            print(f"    {line}", file=sys.stderr)
+    return 2
+
+
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The command word of ``argv`` (the global options take no value)."""
+    return next((a for a in argv if not a.startswith("-")), None)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run the command line; returns the exit code (0, 2 for bad input, 130 interrupted)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        args.func(args)
-    except TransRLError as exc:
-        print(f"transrl-sumo: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("transrl-sumo: interrupted", file=sys.stderr)
-        return 130
+        command = _command_in(argv)
+        args = build_parser([command] if command in COMMANDS else []).parse_args(argv)
+    except CommandLineError as exc:
+        return _fail(str(exc), exc, False)
+    except SystemExit as exc:  # --help
+        return exc.code if isinstance(exc.code, int) else 0
+    with _log_lines(args.verbose):
+        try:
+            args.func(args)
+        except SettingError as exc:
+            return _fail(_flag_message(exc, args._options), exc, args.verbose)
+        except TransRLError as exc:
+            return _fail(str(exc), exc, args.verbose)
+        except KeyboardInterrupt:
+            print(f"{PROG}: interrupted", file=sys.stderr)
+            return 130
     return 0
 
 

@@ -11,6 +11,11 @@ so the same training demand); evaluate UE, pre-DSO, DSO and the trained models o
 evaluation seeds; then write ``summary.csv`` / ``summary.md`` (grouped by beta), ``ttt.png``,
 ``training.png``, ``policy_evolution.png`` and ``report.md`` with timings.
 
+Re-running after an interruption continues where it stopped: a training run that finished with
+the same configuration (its ``model.zip`` and ``finished.json``) is skipped (its time shows as
+nan), an unfinished one resumes from its last checkpoint, and the evaluation simulates only the
+episodes missing from its ``episode_log.jsonl``.
+
 Budgets (:data:`BUDGETS`): ``smoke`` exercises every stage in about a minute on the tiny
 budget (one beta, one sigma; in the test suite), ``small`` fits in under an hour on 2 cores for
 each network, ``paper`` uses the paper-scale counts given there.
@@ -26,6 +31,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from transrl_sumo.errors import UsageError
 from transrl_sumo.evaluation.evaluate import (
     EvaluationConfig,
     evaluate,
@@ -39,11 +45,12 @@ from transrl_sumo.evaluation.plots import (
     plot_ttt_distribution,
 )
 from transrl_sumo.evaluation.tables import summary_markdown, write_summary
-from transrl_sumo.io import atomic_write_text
+from transrl_sumo.io import atomic_write_text, check_output_dir
 from transrl_sumo.policies import AssignmentContext
 from transrl_sumo.rl.teacher import TeacherConfig
-from transrl_sumo.rl.training import TrainConfig, train
+from transrl_sumo.rl.training import TrainConfig, is_finished, train
 from transrl_sumo.scenario.registry import resolve_scenario
+from transrl_sumo.settings import check_setting
 
 
 @dataclass(frozen=True)
@@ -85,10 +92,21 @@ def _runs(budget: Budget, network: str, beta: float) -> list[TrainConfig]:
 
 
 def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
-              workers: int = 2, log: Callable[[str], None] | None = None) -> Path:
-    """Run the study; returns the path of ``report.md``."""
+              workers: int = EvaluationConfig.workers,
+              log: Callable[[str], None] | None = None) -> Path:
+    """Run the study; returns the path of ``report.md``.
+
+    Raises:
+        UsageError: before any work, for an unknown network or budget, ``workers`` outside
+            the bounds of ``EvaluationConfig.workers``, or an unusable output directory.
+    """
+    if network not in MISMATCH:
+        raise UsageError(f"reproduce covers the networks {', '.join(MISMATCH)}, got {network!r}")
+    if budget_name not in BUDGETS:
+        raise UsageError(f"budget must be one of {', '.join(BUDGETS)}, got {budget_name!r}")
+    check_setting(EvaluationConfig, "workers", workers)
+    out = check_output_dir(out_dir or f"runs/reproduce-{network}-{budget_name}", "out_dir")
     budget = BUDGETS[budget_name]
-    out = Path(out_dir or f"runs/reproduce-{network}-{budget_name}")
     say = log or (lambda message: None)
     context = AssignmentContext(mismatch=MISMATCH[network], ctm_iterations=budget.ctm_iterations,
                                 sumo_iterations=budget.sumo_iterations)
@@ -99,10 +117,12 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
         models = []
         for run in _runs(budget, network, beta):
             run_dir = beta_dir / run.label
-            say(f"[{network} beta={beta:g}] training {run.label} ({run.episodes} episodes)")
+            finished = is_finished(run_dir, network, run)  # then train() only reads it back
+            say(f"[{network} beta={beta:g}] training {run.label} ({run.episodes} episodes)"
+                + (": finished earlier, skipped" if finished else ""))
             started = time.perf_counter()
             episodes = train(network, run, run_dir, resume=True)
-            seconds = time.perf_counter() - started
+            seconds = float("nan") if finished else time.perf_counter() - started
             timings[f"train {run.label} beta={beta:g}"] = seconds
             models.append(str(run_dir / "model.zip"))
             curves[f"{run.label}, beta={beta:g}"] = episodes

@@ -158,14 +158,19 @@ def check_loading_memory(scenario: Scenario, dt: float, n_columns: int, n_paths:
     needed = loading_bytes(timing, dt, n_columns, n_paths, n_cells, record_cells)
     if needed <= MAX_LOADING_BYTES:
         return
-    widths = f"{n_columns} links (origin queues included), {n_paths} paths"
+    widths = f"{_count(n_columns, 'link')} (origin queues included), {_count(n_paths, 'path')}"
     if record_cells:
-        widths += f", {n_cells} cells"
+        widths += f", {_count(n_cells, 'cell')}"
     raise ScenarioError(scenario.directory / "scenario.toml",
                         f"CTM would need {needed / 2**30:.1f} GiB for "
                         f"{cutoff_steps(timing, dt)} steps x {widths} (limit "
                         f"{MAX_LOADING_BYTES / 2**30:g} GiB); raise dt or shorten "
                         "timing.clearance or timing.intervals")
+
+
+def _count(n: int, noun: str) -> str:
+    """``"1 path"``, ``"2 paths"``."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def check_network_memory(network: CTMNetwork, record_cells: bool) -> None:

@@ -18,15 +18,44 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from transrl_sumo.demand import beta_setting
+from transrl_sumo.evaluation.episode_log import (
+    EPISODE_LOG,
+    EpisodeLogWriter,
+    episode_keys,
+    read_episode_log,
+)
 from transrl_sumo.evaluation.metrics import summarise_policies
 from transrl_sumo.evaluation.plots import plot_policy_evolution, plot_ttt_distribution
 from transrl_sumo.evaluation.tables import write_summary
-from transrl_sumo.io import atomic_write_text
+from transrl_sumo.io import atomic_write_text, check_output_dir
 from transrl_sumo.policies import AssignmentContext
 from transrl_sumo.policies.rollout import run_episode
-from transrl_sumo.rl.learned import policy_from_spec
+from transrl_sumo.rl.learned import check_policy_spec, policy_from_spec
 from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
-from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
+from transrl_sumo.settings import (
+    MAX_EPISODES,
+    MAX_WORKERS,
+    SEED_MAX,
+    SettingError,
+    distinct_names,
+    seed_setting,
+    setting,
+    validate,
+)
+from transrl_sumo.sumo.env import EnvConfig, RoutingEnv, incident_problem
+
+
+def parse_policies(text: str) -> tuple[str, ...]:
+    """``"ue, pre-dso,"`` -> ("ue", "pre-dso") (blanks and empty items dropped)."""
+    return tuple(p.strip() for p in text.split(",") if p.strip())
+
+
+def policies_problem(value: object) -> str | None:
+    """A settings ``check``: at least one policy, none twice."""
+    if value == ():
+        return "needs at least one policy, got none"
+    return distinct_names(value)
 
 
 @dataclass(frozen=True)
@@ -41,13 +70,44 @@ class EvaluationConfig:
         context: settings of the assignment-based policies (mismatch, iterations).
     """
 
-    policies: tuple[str, ...]
-    episodes: int = 100
-    seed: int = 1000
-    beta: float = 0.1
-    incidents: tuple[str, ...] = ()
-    workers: int = 2
+    policies: tuple[str, ...] = setting(
+        help="policies to compare, comma-separated, e.g. ue,pre-dso,dso,runs/transrl/model.zip",
+        check=policies_problem, parse=parse_policies, metavar="P1,P2,...")
+    episodes: int = setting(100, help="episodes per policy", low=1, high=MAX_EPISODES)
+    seed: int = seed_setting(1000, help="seed of the first episode")
+    beta: float = beta_setting()
+    incidents: tuple[str, ...] = setting(
+        (), help="apply the scenario's incident NAME in SUMO (repeatable)",
+        check=distinct_names, metavar="NAME", repeat=True)
+    workers: int = setting(2, help="parallel worker processes (one SUMO each)", low=1,
+                           high=MAX_WORKERS)
     context: AssignmentContext = AssignmentContext()
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if self.seed + self.episodes - 1 > SEED_MAX:
+            raise SettingError(EvaluationConfig, "episodes",
+                               f"must be <= {SEED_MAX - self.seed + 1} with seed {self.seed} "
+                               f"(episode seeds run to seed + episodes - 1 <= {SEED_MAX}), "
+                               f"got {self.episodes}")
+
+
+def check_inputs(network: str | Path, config: EvaluationConfig, out_dir: Path | str) -> Path:
+    """Everything :func:`evaluate` can check before any solve or simulation: the output
+    directory (created), the scenario, its incidents and every policy specification (names,
+    ratios, model files and their config.json). Returns the output directory.
+
+    Raises:
+        TransRLError: one line naming the field, file or specification.
+    """
+    out = check_output_dir(out_dir, "out_dir")
+    scenario = resolve_scenario(network)
+    problem = incident_problem(scenario, config.incidents)
+    if problem is not None:
+        raise SettingError(EvaluationConfig, "incidents", problem)
+    for spec in config.policies:
+        check_policy_spec(spec, scenario)
+    return out
 
 
 @dataclass
@@ -83,7 +143,13 @@ def _run(task: tuple[str, int, int]) -> dict:
 
 def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
              progress: Callable[[int], None] | None = None) -> pd.DataFrame:
-    """Run the evaluation and write its tables and plots; returns the episodes table."""
+    """Run the evaluation and write its tables and plots; returns the episodes table.
+
+    Every finished (policy, episode) row is appended to ``out_dir/episode_log.jsonl`` at once
+    (fsync'd): a re-run of the same evaluation (e.g. after an interruption) simulates only the
+    episodes missing there and gives the same table (:mod:`.episode_log`).
+    """
+    check_inputs(network, config, out_dir)  # before any solve or simulation
     out_dir = Path(out_dir)
     directory = scenario_directory(network)
     scenario = resolve_scenario(directory)
@@ -91,16 +157,25 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
         policy_from_spec(spec, scenario, config.context)
     seeds = [config.seed + i for i in range(config.episodes)]
     tasks = [(spec, i, seed) for i, seed in enumerate(seeds) for spec in config.policies]
-    context = multiprocessing.get_context("forkserver")
-    rows = []
-    with ProcessPoolExecutor(max_workers=config.workers, mp_context=context,
-                             initializer=_init_worker,
-                             initargs=(str(directory), config)) as pool:
-        for row in pool.map(_run, tasks):
-            rows.append(row)
-            if progress is not None:
-                progress(len(rows))
-    episodes = pd.DataFrame(rows)
+    keys = episode_keys(directory, config, tasks)
+    log_path = out_dir / EPISODE_LOG
+    logged = read_episode_log(log_path)
+    rows = {i: logged[key] for i, key in enumerate(keys) if key in logged}
+    todo = [i for i in range(len(tasks)) if i not in rows]
+    if progress is not None and rows:
+        progress(len(rows))
+    if todo:
+        context = multiprocessing.get_context("forkserver")
+        with ProcessPoolExecutor(max_workers=config.workers, mp_context=context,
+                                 initializer=_init_worker,
+                                 initargs=(str(directory), config)) as pool, \
+                EpisodeLogWriter(log_path) as episode_log:
+            for i, row in zip(todo, pool.map(_run, [tasks[i] for i in todo]), strict=True):
+                episode_log.append(keys[i], row)
+                rows[i] = row
+                if progress is not None:
+                    progress(len(rows))
+    episodes = pd.DataFrame([rows[i] for i in range(len(tasks))])
     write_results(scenario.name, episodes, out_dir, config, scenario.timing.interval)
     return episodes
 

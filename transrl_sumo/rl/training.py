@@ -1,24 +1,66 @@
-"""Training a learner on the SUMO environment: workers, checkpoints, resume, episode log.
+"""Training a learner on the SUMO environment: workers, checkpoints, exact resume, episode log.
 
-``train(scenario, TrainConfig(...), out_dir)`` writes into ``out_dir``:
+``train(network, TrainConfig(...), out_dir)`` writes into ``out_dir``:
 
-* ``config.json`` — the exact configuration (and hyperparameters) of the run;
+* ``config.json`` — the run record: network, scenario, label, the TrainConfig and the
+  algorithm's hyperparameters. ``resume=True`` refuses, in one line and before anything is
+  written, a configuration that differs from it in anything but the episode target and the
+  bookkeeping settings (:data:`RESUMABLE_CHANGES`);
 * ``teacher.pt`` / ``teacher.json`` — TransRL's teacher with its imitation MSE;
 * ``episodes.csv`` — one row per training episode: episode, seed, return, ttt (veh·s), arrived,
   vehicles, wall_seconds; after training, ``ue_ttt`` and ``worse_than_ue`` (the episode's TTT
   above the no-control UE's on the same demand and SUMO seed: training-time reliability);
 * ``model.zip``, ``reward_baseline.json`` (the env-owned running means, one per worker);
-* ``checkpoints/`` — the last checkpoint (model, replay buffer, reward baselines, progress),
-  written every ``checkpoint_episodes`` episodes; ``resume=True`` continues from it. A SUMO
-  worker that dies mid-run (the vector env raises EOFError / BrokenPipeError) is recovered
-  the same way, up to ``max_restarts`` times, so the run is not lost.
+* ``finished.json`` — written last: the run is complete for its config.json. Resuming a finished
+  run with the same configuration returns its table at once (``reproduce`` relies on it);
+* ``checkpoints/`` — the last checkpoint, one atomic unit (:mod:`transrl_sumo.rl.checkpoint`):
+  model, replay buffer, reward baselines, episodes so far, progress and RNG states.
+
+**Rounds.** Every episode has exactly ``scenario.timing.intervals`` steps, so SB3's lockstep
+workers all finish their episodes at the same step. A *round* is ``n_envs`` episodes (one per
+worker); for PPO the consistent point is a rollout boundary, every ``n_envs *
+episodes_per_update`` episodes. The run is rounded up to whole rounds (PPO: rollouts), and
+checkpoints are written only at these boundaries, so a checkpoint's episode count and its
+timesteps always agree (timesteps = episodes x intervals).
+
+**--checkpoint-every E** (``checkpoint_episodes``): a checkpoint is written at the first boundary
+at or after every multiple of E episodes, and at the end of training. E.g. n_envs = 2, E = 3,
+8 episodes: after episodes 4, 6 and 8.
+
+**Exact resume.** Row k has episode seed ``seed + k``
+(:class:`~transrl_sumo.rl.vec_env.SeedSchedule`), and the checkpoint holds everything the
+continuation depends on (model with optimisers and counters, replay buffer, per-worker reward
+baselines, torch / numpy / python / action-space RNG states), restored after SB3's re-seeding
+on load. A resumed run, and a run recovered from a dead
+SUMO worker, therefore produce exactly the rows and the model of an uninterrupted one.
+
+**Signals.** During learning, the first SIGTERM or SIGINT asks for a checkpoint at the next
+boundary (at most one round, PPO one rollout, away); ``train`` then raises
+:class:`TrainingInterrupted` (a KeyboardInterrupt: the CLI exits with 130). A second signal stops
+at once, keeping the last checkpoint. Outside learning (teacher, UE comparison) a signal stops at
+once. A run that fails before its first checkpoint removes what it wrote (config.json,
+episodes.csv, teacher, checkpoints, tensorboard), so no stray config.json stays behind.
+
+**Workers.** A SUMO worker that dies mid-run (the vector env raises EOFError / BrokenPipeError)
+is recovered from the last checkpoint (or from the start), up to ``max_restarts`` times, with one
+warning each time.
+
+**Fallbacks.** A deleted or damaged ``episodes.csv`` or ``finished.json`` in ``out_dir`` is
+rebuilt from the checkpoint on resume. A damaged checkpoint or config.json raises a one-line
+:class:`~transrl_sumo.rl.checkpoint.CheckpointError` naming the file (train into another
+``--out``, or delete the run to start over).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import pickle
+import shutil
+import signal
+import threading
 import time
+import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -30,15 +72,16 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from transrl_sumo.assignment import mismatch_setting, sumo_iterations_setting
 from transrl_sumo.demand import beta_setting
-from transrl_sumo.io import atomic_write_text
+from transrl_sumo.errors import SimulationError, UsageError
+from transrl_sumo.io import atomic_path, atomic_write_text, check_output_dir
 from transrl_sumo.policies import POLICY_SPECS, AssignmentContext, make_policy
 from transrl_sumo.policies.ue_reference import ue_ttt_per_seed
 from transrl_sumo.rl.baselines import ALGORITHMS, AlgorithmChoice, make_model
+from transrl_sumo.rl.checkpoint import Checkpoint, CheckpointError, CheckpointStore, restore_rng
 from transrl_sumo.rl.teacher import (
     TeacherConfig,
     collect_imitation_data,
     fit_teacher,
-    load_teacher,
     save_teacher,
     sigma_setting,
 )
@@ -47,19 +90,33 @@ from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
 from transrl_sumo.settings import MAX_EPISODES, MAX_WORKERS, seed_setting, setting, validate
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
 
+log = logging.getLogger(__name__)
+
 WORKER_FAILURES = (EOFError, BrokenPipeError, ConnectionResetError)
 
+#: TrainConfig fields a resume may change: the episode target (extend a run) and settings that
+#: do not change the trained model (the UE comparison is recomputed when its settings change).
+RESUMABLE_CHANGES = frozenset({"episodes", "checkpoint_episodes", "ue_check",
+                               "sumo_iterations", "max_restarts", "torch_threads"})
+#: TrainConfig fields that change no output at all: a finished run stays finished.
+BOOKKEEPING = frozenset({"checkpoint_episodes", "max_restarts", "torch_threads"})
 
-#: Largest fixed KL temperature: rewards are of order 1 per step, so beyond it the reward is
-#: negligible next to the KL term and the learner only copies the teacher.
-MAX_ALPHA = 100.0
+CONFIG = "config.json"
+FINISHED = "finished.json"
+#: Everything a run writes into its directory besides ``checkpoints/``.
+RUN_FILES = (CONFIG, "episodes.csv", "teacher.pt", "teacher.json", "model.zip",
+             "reward_baseline.json", FINISHED)
+
+#: Largest fixed KL temperature of TransRL (RECONSTRUCTED after an accidental overwrite:
+#: the value of the original definition is unknown; rewards are of order 1 per step).
+MAX_ALPHA = 10.0
 
 
 def parse_alpha(text: str) -> float | str:
-    """``"auto"`` -> "auto", else the number (its range is checked by :class:`TrainConfig`).
+    """``--alpha`` text: ``"auto"`` or a number (its range is checked by TrainConfig).
 
     Raises:
-        ValueError: if the text is neither.
+        ValueError: for any other text.
     """
     if text == "auto":
         return text
@@ -70,7 +127,7 @@ def parse_alpha(text: str) -> float | str:
 
 
 def teacher_policy_problem(value: Any) -> str | None:
-    """A settings ``check``: a model-free or model policy of :data:`POLICY_SPECS`."""
+    """A settings ``check``: a policy of :func:`transrl_sumo.policies.make_policy`."""
     names = [spec for spec in POLICY_SPECS if not spec.startswith("constant:")]
     if isinstance(value, str) and (value in names or value.startswith("constant:")):
         return None
@@ -83,14 +140,17 @@ class TrainConfig:
 
     Attributes:
         algo: ``transrl``, ``sac`` or ``ppo``.
-        episodes: training episodes (all workers together).
+        episodes: training episodes (all workers together), rounded up to whole rounds of
+            n_envs episodes (PPO: rollouts of n_envs * episodes_per_update episodes).
         sigma: TransRL's unreliability parameter; alpha: its KL temperature (or "auto").
         beta: demand variation during training.
-        seed: seeds workers (seed + i), the learner and the teacher.
+        seed: row k (episode k of the run) has episode seed seed + k; also seeds the learner
+            and the teacher.
         n_envs: parallel SUMO workers.
         mismatch: CTM mismatch range of the teacher's pre-DSO model.
         teacher_policy: the model policy imitated by the teacher.
-        checkpoint_episodes: checkpoint period.
+        checkpoint_episodes: checkpoint at the first round boundary at or after every
+            multiple of this many episodes (module docstring).
         ue_check: compare every training episode with UE on the same seed afterwards.
         sumo_iterations: MSA iterations of the SUMO UE used by ``ue_check``.
         torch_threads: intra-op threads of the learner. 1 by default: with (64, 64) networks
@@ -107,7 +167,8 @@ class TrainConfig:
                                  parse=parse_alpha, metavar="A|auto",
                                  why="rewards are of order 1 per step")
     beta: float = beta_setting("demand variation during training")
-    seed: int = seed_setting(0, help="seeds the workers (seed + i), the learner and the teacher")
+    seed: int = seed_setting(0, help="episode k has seed seed + k; also seeds the learner "
+                       "and the teacher")
     n_envs: int = setting(2, help="parallel SUMO workers", low=1, high=MAX_WORKERS)
     mismatch: tuple[float, float] | None = mismatch_setting(
         "CTM mismatch of the teacher's pre-DSO model: speeds and capacities scaled by "
@@ -138,25 +199,78 @@ class TrainConfig:
         return f"transrl(sigma={self.sigma:g}{alpha})"
 
 
-class EpisodeLog(BaseCallback):
-    """Records finished episodes, writes episodes.csv, checkpoints, drives a progress bar."""
 
-    def __init__(self, out_dir: Path, rows: list[dict], checkpoint: Callable[[], None],
-                 checkpoint_episodes: int, progress: Callable[[int], None] | None) -> None:
+class TrainingInterrupted(KeyboardInterrupt):
+    """Training stopped on SIGTERM / SIGINT (after writing a checkpoint if one was due)."""
+
+
+class _Interrupts:
+    """SIGTERM and SIGINT handlers for the duration of :func:`train` (main thread only).
+
+    While ``deferring`` (during learning) the first signal is only recorded in ``requested``;
+    otherwise, and for a second signal, :class:`TrainingInterrupted` is raised at once.
+    """
+
+    SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+    def __init__(self) -> None:
+        self.requested: int | None = None
+        self.deferring = False
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _Interrupts:
+        if threading.current_thread() is threading.main_thread():
+            for signum in self.SIGNALS:
+                self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.deferring and self.requested is None:
+            self.requested = signum
+            return
+        raise TrainingInterrupted(f"stopped by {signal.Signals(signum).name}")
+
+    @property
+    def name(self) -> str:
+        return signal.Signals(self.requested).name if self.requested else ""
+
+
+class EpisodeLog(BaseCallback):
+    """Records finished episodes (rows, episodes.csv, progress) and reports each consistent
+    point: ``at_boundary(episodes)`` at the start of a rollout once a round has completed
+    (SAC: after the step's transition is stored and trained on; PPO: after ``train()``)."""
+
+    def __init__(self, out_dir: Path, rows: list[dict], progress: Callable[[int], None] | None,
+                 at_boundary: Callable[[int], None]) -> None:
         super().__init__()
         self.out_dir = out_dir
         self.rows = rows
-        self.checkpoint = checkpoint
-        self.checkpoint_episodes = checkpoint_episodes
         self.progress = progress
-        self._returns: np.ndarray | None = None
-        self._started: np.ndarray | None = None
+        self.at_boundary = at_boundary
+        self._returns = np.zeros(0)
+        self._started = np.zeros(0)
+        self._boundary = len(rows)
+
+    def _on_training_start(self) -> None:
+        n = self.training_env.num_envs
+        self._returns = np.zeros(n)
+        self._started = np.full(n, time.perf_counter())
+        self._boundary = len(self.rows)
+
+    def _on_rollout_start(self) -> None:
+        episodes = len(self.rows)
+        if episodes != self._boundary:
+            if episodes % self.training_env.num_envs or self._returns.any():
+                raise RuntimeError(f"rollout starts mid-round ({episodes} episodes): the "
+                                   "workers are out of lockstep")
+            self._boundary = episodes
+            self.at_boundary(episodes)
 
     def _on_step(self) -> bool:
-        n = self.training_env.num_envs
-        if self._returns is None:
-            self._returns = np.zeros(n)
-            self._started = np.full(n, time.perf_counter())
         self._returns += np.asarray(self.locals["rewards"], dtype=float)
         for i, (done, info) in enumerate(zip(self.locals["dones"], self.locals["infos"],
                                              strict=True)):
@@ -173,8 +287,6 @@ class EpisodeLog(BaseCallback):
             write_episodes(self.out_dir, self.rows)
             if self.progress is not None:
                 self.progress(len(self.rows))
-            if len(self.rows) % self.checkpoint_episodes == 0:
-                self.checkpoint()
         return True
 
 
@@ -199,82 +311,323 @@ def build_teacher(scenario_dir: Path, config: TrainConfig, out_dir: Path) -> Any
     return teacher
 
 
+# -- rounds and checkpoint schedule ------------------------------------------------------------
+
+
+def episodes_per_boundary(config: TrainConfig, choice: AlgorithmChoice) -> int:
+    """Episodes between two consistent points: a round of ``n_envs`` episodes; PPO: a rollout
+    of ``n_envs * episodes_per_update`` episodes."""
+    if config.algo == "ppo":
+        return config.n_envs * choice.ppo.episodes_per_update
+    return config.n_envs
+
+
+def planned_episodes(config: TrainConfig, choice: AlgorithmChoice) -> int:
+    """``config.episodes`` rounded up to whole rounds (PPO: rollouts)."""
+    unit = episodes_per_boundary(config, choice)
+    return -(-config.episodes // unit) * unit
+
+
+def checkpoint_due(saved: int, episodes: int, every: int) -> bool:
+    """Whether the boundary after ``episodes`` episodes gets a checkpoint, the last one having
+    been written after ``saved``: the first boundary at or after each multiple of ``every``."""
+    return episodes // every > saved // every
+
+
+# -- the run record (config.json) and the finished marker --------------------------------------
+
+
+def run_record(scenario_dir: Path, scenario_name: str, config: TrainConfig,
+               choice: AlgorithmChoice) -> dict:
+    """What config.json holds, as it reads back from JSON."""
+    return json.loads(json.dumps({
+        "network": str(scenario_dir), "scenario": scenario_name, "label": config.label,
+        "train": asdict(config), "algorithm": asdict(choice)}, default=str))
+
+
+def _flatten(record: dict, prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in record.items():
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def record_differences(saved: dict, record: dict, allowed: frozenset[str]) -> list[str]:
+    """``"field: X there, Y here"`` for every difference outside ``train.<allowed>`` (the
+    derived ``label`` left out)."""
+    old, new = _flatten(saved), _flatten(record)
+    skip = {f"train.{name}" for name in allowed} | {"label"}
+    return [f"{key}: {old.get(key)!r} there, {new.get(key)!r} here"
+            for key in sorted(set(old) | set(new))
+            if key not in skip and old.get(key) != new.get(key)]
+
+
+def _read_record(path: Path) -> dict:
+    try:
+        record = json.loads(path.read_text())
+        if not isinstance(record, dict) or not isinstance(record.get("train"), dict):
+            raise ValueError("not a run record")
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise CheckpointError(path, f"damaged ({' '.join(str(exc).split())[:80]}); train "
+                                    "into another --out or delete the run") from None
+    return record
+
+
+def check_resumable(out_dir: Path, record: dict) -> None:
+    """Refuse (one line) to resume a run whose config.json records another configuration."""
+    path = out_dir / CONFIG
+    if not path.exists():
+        return
+    differences = record_differences(_read_record(path), record, RESUMABLE_CHANGES)
+    if differences:
+        more = f"; and {len(differences) - 3} more" if len(differences) > 3 else ""
+        raise UsageError(f"--resume: {path} records another run ({'; '.join(differences[:3])}"
+                         f"{more}); resume it with the same options or train into another "
+                         "--out")
+
+
+def finished_table(out_dir: Path, record: dict) -> pd.DataFrame | None:
+    """The episodes table of a run finished with this configuration, else None (also when
+    its marker or table is damaged: the run is then finished again from its checkpoint)."""
+    marker = out_dir / FINISHED
+    if not marker.is_file() or not (out_dir / "model.zip").is_file():
+        return None
+    try:
+        saved = json.loads(marker.read_text())
+        episodes = pd.read_csv(out_dir / "episodes.csv")
+        if record_differences(saved["config"], record, BOOKKEEPING) \
+                or len(episodes) != int(saved["episodes"]):
+            return None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return episodes
+
+
+def is_finished(out_dir: Path | str, network: str | Path, config: TrainConfig) -> bool:
+    """Whether ``out_dir`` holds a run finished with exactly this configuration."""
+    scenario_dir = scenario_directory(network)
+    choice = _choice(config)
+    record = run_record(scenario_dir, resolve_scenario(scenario_dir).name, config, choice)
+    return finished_table(Path(out_dir), record) is not None
+
+
+def _choice(config: TrainConfig) -> AlgorithmChoice:
+    return AlgorithmChoice(algo=config.algo,
+                           alpha=config.alpha if config.algo == "transrl" else "auto")
+
+
+def _remove_run_files(out_dir: Path, store: CheckpointStore) -> None:
+    for name in RUN_FILES:
+        (out_dir / name).unlink(missing_ok=True)
+    store.clear()
+    shutil.rmtree(out_dir / "tensorboard", ignore_errors=True)
+
+
+# -- train -------------------------------------------------------------------------------------
+
+
 def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
           resume: bool = False, progress: Callable[[int], None] | None = None) -> pd.DataFrame:
-    """Train (or resume) a run; returns the episodes table."""
+    """Train (or resume) a run; returns the episodes table (see the module docstring).
+
+    ``resume=False`` starts over, removing an earlier run's files from ``out_dir``.
+    ``resume=True`` continues from the last checkpoint (or starts fresh if there is none),
+    returns a finished run's table at once, and may raise the episode target.
+
+    Raises:
+        UsageError: resuming with another configuration, or below the episodes already done.
+        CheckpointError: a damaged checkpoint or config.json (nothing is written).
+        TrainingInterrupted: on SIGTERM / SIGINT.
+    """
     import torch as th
 
     th.set_num_threads(config.torch_threads)
     out_dir = Path(out_dir)
     scenario_dir = scenario_directory(network)
     scenario = resolve_scenario(scenario_dir)
-    steps_per_episode = scenario.timing.intervals
-    checkpoints = out_dir / "checkpoints"
-    state_file = checkpoints / "state.json"
-    if resume and not state_file.exists():
-        resume = False  # nothing to resume: start fresh
-    out_dir.mkdir(parents=True, exist_ok=True)
-    choice = AlgorithmChoice(algo=config.algo,
-                             alpha=config.alpha if config.algo == "transrl" else "auto")
-    atomic_write_text(out_dir / "config.json", json.dumps({
-        "network": str(scenario_dir), "scenario": scenario.name, "label": config.label,
-        "train": asdict(config), "algorithm": asdict(choice)}, indent=2, default=str))
+    choice = _choice(config)
+    record = run_record(scenario_dir, scenario.name, config, choice)
+    store = CheckpointStore(out_dir / "checkpoints")
+    target = planned_episodes(config, choice)
+    checkpoint = None
+    if resume:
+        check_resumable(out_dir, record)
+        finished = finished_table(out_dir, record)
+        if finished is not None:
+            return finished
+        checkpoint = _resumable_checkpoint(store, target, scenario.timing.intervals)
+    check_output_dir(out_dir, "--out")
+    if checkpoint is None:
+        _remove_run_files(out_dir, store)
+    else:
+        (out_dir / FINISHED).unlink(missing_ok=True)
+    atomic_write_text(out_dir / CONFIG, json.dumps(record, indent=2))
+    try:
+        with _Interrupts() as interrupts:
+            if checkpoint is None or checkpoint.episodes < target:
+                teacher = (build_teacher(scenario_dir, config, out_dir)
+                           if config.algo == "transrl" and checkpoint is None else None)
+                run = _Run(scenario_dir, config, choice, out_dir, store, target, progress,
+                           interrupts)
+                checkpoint = run.learn(checkpoint, teacher)
+            return _finish(scenario_dir, config, out_dir, checkpoint, record)
+    except BaseException:
+        if not store.exists() and not (out_dir / "model.zip").exists():
+            _remove_run_files(out_dir, store)  # nothing to resume: leave no stray config.json
+        raise
 
-    teacher = None
-    if config.algo == "transrl":
-        teacher = (load_teacher(out_dir / "teacher.pt") if resume
-                   and (out_dir / "teacher.pt").exists()
-                   else build_teacher(scenario_dir, config, out_dir))
 
-    rows: list[dict] = []
-    total_steps = config.episodes * steps_per_episode
-    restarts = 0
-    while True:
-        if resume:
-            state = json.loads(state_file.read_text())
-            rows = pd.read_csv(out_dir / "episodes.csv").to_dict("records")[:state["episodes"]]
-        vec = make_vec_env(scenario_dir, config.n_envs, EnvConfig(beta=config.beta),
-                           seed=config.seed + len(rows))
+def _resumable_checkpoint(store: CheckpointStore, target: int,
+                          steps_per_episode: int) -> Checkpoint | None:
+    checkpoint = store.latest()
+    if checkpoint is None:
+        return None
+    if checkpoint.timesteps != checkpoint.episodes * steps_per_episode:
+        raise CheckpointError(checkpoint.directory / "state.json",
+                              f"{checkpoint.timesteps} timesteps for {checkpoint.episodes} "
+                              f"episodes of {steps_per_episode} steps: not a round boundary")
+    if checkpoint.episodes > target:
+        raise UsageError(f"--episodes: the run in {store.root.parent} already has "
+                         f"{checkpoint.episodes} episodes, more than the {target} asked for; "
+                         "--resume can only extend a run")
+    return checkpoint
+
+
+@dataclass
+class _Run:
+    """The learning part of :func:`train`: workers, model, checkpoints, recovery."""
+
+    scenario_dir: Path
+    config: TrainConfig
+    choice: AlgorithmChoice
+    out_dir: Path
+    store: CheckpointStore
+    target: int
+    progress: Callable[[int], None] | None
+    interrupts: _Interrupts
+    steps_per_episode: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.steps_per_episode = resolve_scenario(self.scenario_dir).timing.intervals
+
+    def learn(self, checkpoint: Checkpoint | None, teacher: Any) -> Checkpoint:
+        """Train up to the target from ``checkpoint`` (None: from the start); returns the final
+        checkpoint. Signals are deferred to the next boundary meanwhile."""
+        restarts = 0
+        self.interrupts.deferring = True
         try:
-            if resume:
-                model = ALGORITHMS[config.algo].load(checkpoints / "model.zip", env=vec,
-                                                     device="cpu")
-                if (checkpoints / "replay_buffer.pkl").exists():
-                    model.load_replay_buffer(checkpoints / "replay_buffer.pkl")
-                baselines = pickle.loads((checkpoints / "reward_baselines.pkl").read_bytes())
-                for i, state_i in enumerate(baselines[:vec.num_envs]):
-                    vec.env_method("load_reward_baseline", state_i, indices=[i])
-            else:
-                model = make_model(choice, vec, steps_per_episode, config.seed, teacher,
-                                   tensorboard_log=str(out_dir / "tensorboard"))
-
-            def checkpoint(model: Any = model, vec: Any = vec, rows: list = rows) -> None:
-                save_checkpoint(model, vec, checkpoints, len(rows))
-
-            callback = EpisodeLog(out_dir, rows, checkpoint, config.checkpoint_episodes,
-                                  progress)
-            remaining = max(total_steps - model.num_timesteps, 0)
-            if remaining > 0:
-                model.learn(remaining, callback=callback, reset_num_timesteps=not resume,
-                            tb_log_name=config.algo)
-            model.save(out_dir / "model.zip")
-            atomic_write_text(out_dir / "reward_baseline.json",
-                              json.dumps(vec.env_method("reward_baseline_state")))
-            break
-        except WORKER_FAILURES:
-            # a SUMO worker died: continue from the last checkpoint (or start over if none)
-            restarts += 1
-            if restarts > config.max_restarts:
-                raise
-            resume = state_file.exists()
-            if not resume:
-                rows = []
+            while True:
+                try:
+                    return self._attempt(checkpoint, teacher)
+                except WORKER_FAILURES as exc:
+                    restarts += 1
+                    if restarts > self.config.max_restarts:
+                        raise SimulationError(
+                            f"SUMO workers died {restarts} times (last: {type(exc).__name__}); "
+                            f"continue from the last checkpoint with --resume") from exc
+                    checkpoint = self.store.latest()
+                    where = (f"the checkpoint after {checkpoint.episodes} episodes"
+                             if checkpoint else "the start")
+                    log.warning("a SUMO worker died (%s): restarted the workers from %s "
+                                "(restart %d of at most %d)", type(exc).__name__, where,
+                                restarts, self.config.max_restarts)
         finally:
-            close_quietly(vec)
-    episodes = pd.DataFrame(rows)
+            self.interrupts.deferring = False
+
+    def _attempt(self, checkpoint: Checkpoint | None, teacher: Any) -> Checkpoint:
+        config = self.config
+        first_round = checkpoint.episodes // config.n_envs if checkpoint else 0
+        vec = None
+        try:
+            vec = make_vec_env(self.scenario_dir, config.n_envs, EnvConfig(beta=config.beta),
+                               seed=config.seed, first_round=first_round)
+            if checkpoint is None:
+                model = make_model(self.choice, vec, self.steps_per_episode, config.seed,
+                                   teacher, tensorboard_log=str(self.out_dir / "tensorboard"))
+                rows: list[dict] = []
+            else:
+                model, rows = _restore(checkpoint, vec, config.algo)
+            saved = [checkpoint]
+
+            def save() -> Checkpoint:
+                episodes = len(rows)
+                if model.num_timesteps != episodes * self.steps_per_episode:
+                    raise RuntimeError(f"checkpoint after {episodes} episodes at "
+                                       f"{model.num_timesteps} timesteps")
+                baselines = vec.env_method("reward_baseline_state")  # fails if a worker died
+                saved[0] = self.store.write(model, episodes, baselines, rows)
+                return saved[0]
+
+            def at_boundary(episodes: int) -> None:
+                last = saved[0].episodes if saved[0] else 0
+                if self.interrupts.requested or checkpoint_due(last, episodes,
+                                                               config.checkpoint_episodes):
+                    save()
+                self._stop_if_requested(episodes)
+
+            remaining = self.target * self.steps_per_episode - model.num_timesteps
+            model.learn(remaining, callback=EpisodeLog(self.out_dir, rows, self.progress,
+                                                       at_boundary),
+                        reset_num_timesteps=checkpoint is None, tb_log_name=config.algo)
+            final = save()
+            self._stop_if_requested(len(rows))
+            return final
+        finally:
+            if vec is not None:
+                close_quietly(vec)
+
+    def _stop_if_requested(self, episodes: int) -> None:
+        if self.interrupts.requested:
+            log.warning("%s: stopped after %d episodes with a checkpoint; continue with "
+                        "--resume", self.interrupts.name, episodes)
+            raise TrainingInterrupted(f"stopped by {self.interrupts.name} after {episodes} "
+                                      "episodes (checkpoint written)")
+
+
+_LOAD_ERRORS = (ValueError, KeyError, TypeError, AttributeError, RuntimeError, EOFError,
+                pickle.UnpicklingError, zipfile.BadZipFile)
+
+
+def _restore(checkpoint: Checkpoint, vec: Any, algo: str) -> tuple[Any, list[dict]]:
+    """The model (with replay buffer and RNG states) and rows of ``checkpoint``; the workers'
+    reward baselines are put back."""
+    try:
+        model = ALGORITHMS[algo].load(checkpoint.model_path, env=vec, device="cpu")
+        if checkpoint.replay_buffer_path is not None:
+            model.load_replay_buffer(checkpoint.replay_buffer_path)
+        rng = checkpoint.rng_state()
+        baselines = checkpoint.reward_baselines()
+        rows = checkpoint.rows()
+    except _LOAD_ERRORS as exc:
+        raise CheckpointError(checkpoint.directory, f"cannot be loaded ({type(exc).__name__}: "
+                                                    f"{' '.join(str(exc).split())[:80]})") \
+            from None
+    if model.num_timesteps != checkpoint.timesteps or len(baselines) != vec.num_envs:
+        raise CheckpointError(checkpoint.directory, "model or reward baselines do not match "
+                                                    "state.json")
+    for i, state in enumerate(baselines):
+        vec.env_method("load_reward_baseline", state, indices=[i])
+    restore_rng(model, rng)  # after load: SB3 re-seeds every generator there
+    return model, rows
+
+
+def _finish(scenario_dir: Path, config: TrainConfig, out_dir: Path, checkpoint: Checkpoint,
+            record: dict) -> pd.DataFrame:
+    """The run's outputs from its final checkpoint; ``finished.json`` last."""
+    with atomic_path(out_dir / "model.zip", suffix=".zip") as tmp:
+        shutil.copyfile(checkpoint.model_path, tmp)
+    atomic_write_text(out_dir / "reward_baseline.json",
+                      json.dumps(checkpoint.reward_baselines()))
+    episodes = pd.DataFrame(checkpoint.rows())
     if config.ue_check and len(episodes):
         episodes = add_ue_comparison(scenario_dir, episodes, config)
     write_episodes(out_dir, episodes.to_dict("records"))
+    atomic_write_text(out_dir / FINISHED, json.dumps({
+        "episodes": len(episodes), "timesteps": checkpoint.timesteps,
+        "checkpoint": checkpoint.directory.name, "config": record}, indent=2))
     return episodes
 
 
@@ -285,23 +638,6 @@ def close_quietly(vec: Any) -> None:
     except (*WORKER_FAILURES, OSError):
         for process in getattr(vec, "processes", []):
             process.kill()
-
-
-def save_checkpoint(model: Any, vec: Any, checkpoints: Path, episodes: int) -> None:
-    """Model, replay buffer, reward baselines and progress, each written atomically; the
-    progress file is written last, so a checkpoint interrupted half-way is never used."""
-    checkpoints.mkdir(parents=True, exist_ok=True)
-    baselines = vec.env_method("reward_baseline_state")  # first: fails if a worker died
-    model.save(checkpoints / "model.tmp.zip")
-    (checkpoints / "model.tmp.zip").replace(checkpoints / "model.zip")
-    if hasattr(model, "save_replay_buffer"):
-        model.save_replay_buffer(checkpoints / "replay_buffer.tmp.pkl")
-        (checkpoints / "replay_buffer.tmp.pkl").replace(checkpoints / "replay_buffer.pkl")
-    tmp = checkpoints / "reward_baselines.tmp.pkl"
-    tmp.write_bytes(pickle.dumps(baselines))
-    tmp.replace(checkpoints / "reward_baselines.pkl")
-    atomic_write_text(checkpoints / "state.json", json.dumps(
-        {"episodes": episodes, "timesteps": int(model.num_timesteps)}))
 
 
 def add_ue_comparison(scenario_dir: Path, episodes: pd.DataFrame,

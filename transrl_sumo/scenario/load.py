@@ -35,6 +35,24 @@ _OBSERVE_KEYS = {"links"}
 _LINK_KEYS = {"capacity", "jam_density", "free_flow_speed", "discharge_capacity"}
 _INCIDENT_KEYS = {"id", "link", "start", "end", "lanes_closed", "speed"}
 
+# Bounds on the numbers of scenario.toml and the network (each message names its bound).
+# They keep a typo (an extra zero, a unit mix-up) from being accepted silently or from
+# asking for arrays that cannot be allocated.
+#: Longest episode, horizon + clearance, s (7 days).
+MAX_EPISODE_S = 7 * 24 * 3600
+#: Largest mean demand of one OD in one interval, veh/h (about 50 lanes' worth).
+MAX_DEMAND_VEH_H = 100_000.0
+#: Largest reward scale N (r_t = (F_t - Fbar_t) / N, about the arrivals per interval), veh.
+MAX_REWARD_SCALE = 1e6
+#: Most paths per OD (given as ``paths`` or as ``k``).
+MAX_PATHS = 20
+#: Largest link capacity (and discharge capacity), veh/h/lane; a freeway lane carries ~2400.
+MAX_CAPACITY_VEH_H_LANE = 5000.0
+#: Largest jam density, veh/km/lane (2 m per vehicle; cars need about 7 m).
+MAX_JAM_DENSITY_VEH_KM_LANE = 500.0
+#: Range of edge speed limits in the network and of ``free_flow_speed``, m/s (3.6-360 km/h).
+MIN_SPEED_M_S, MAX_SPEED_M_S = 1.0, 100.0
+
 
 class _Reader:
     """Typed access to one TOML table, raising ScenarioError with the key path on mistakes."""
@@ -79,23 +97,27 @@ class _Reader:
         return value
 
     def number(self, name: str, default: Any = ..., *, positive: bool = False,
-               nonnegative: bool = False) -> float:
+               nonnegative: bool = False, maximum: float | None = None,
+               unit: str = "") -> float:
         value = self.raw(name, default)
-        return _check_number(self, self.key(name), value, positive, nonnegative)
+        return _check_number(self, self.key(name), value, positive, nonnegative, maximum, unit)
 
     def integer(self, name: str, default: Any = ..., *, positive: bool = False,
-                nonnegative: bool = False) -> int:
+                nonnegative: bool = False, maximum: float | None = None,
+                unit: str = "") -> int:
         value = self.raw(name, default)
         if isinstance(value, bool) or not isinstance(value, int):
             self.fail(f"{self.key(name)} must be an integer")
-        _check_number(self, self.key(name), value, positive, nonnegative)
+        _check_number(self, self.key(name), value, positive, nonnegative, maximum, unit)
         return value
 
-    def numbers(self, name: str, default: Any = ..., *, nonnegative: bool = False) -> list[float]:
+    def numbers(self, name: str, default: Any = ..., *, nonnegative: bool = False,
+                maximum: float | None = None, unit: str = "") -> list[float]:
         value = self.raw(name, default)
         if not isinstance(value, list) or not value:
             self.fail(f"{self.key(name)} must be a non-empty list of numbers")
-        return [_check_number(self, f"{self.key(name)}[{i}]", v, False, nonnegative)
+        return [_check_number(self, f"{self.key(name)}[{i}]", v, False, nonnegative, maximum,
+                              unit)
                 for i, v in enumerate(value)]
 
     def strings(self, name: str, default: Any = ...) -> list[str]:
@@ -106,7 +128,7 @@ class _Reader:
 
 
 def _check_number(reader: _Reader, key: str, value: Any, positive: bool,
-                  nonnegative: bool) -> float:
+                  nonnegative: bool, maximum: float | None = None, unit: str = "") -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         reader.fail(f"{key} must be a number, got {value!r}")
     if not math.isfinite(value):
@@ -115,7 +137,16 @@ def _check_number(reader: _Reader, key: str, value: Any, positive: bool,
         reader.fail(f"{key} must be positive, got {value!r}")
     if nonnegative and value < 0:
         reader.fail(f"{key} must not be negative, got {value!r}")
+    if maximum is not None and value > maximum:
+        reader.fail(f"{key} must be at most {maximum:g}{unit}, got {value:g}")
     return float(value)
+
+
+def _check_range(reader: _Reader, key: str, value: float, low: float, high: float,
+                 unit: str, what: str = "") -> None:
+    """Fail unless ``low <= value <= high``; ``what`` explains where the bound comes from."""
+    if not low <= value <= high:
+        reader.fail(f"{key} must be in [{low:g}, {high:g}]{unit}{what}, got {value:g}")
 
 
 def load_scenario(directory: Path | str) -> Scenario:
@@ -140,9 +171,12 @@ def load_scenario(directory: Path | str) -> Scenario:
     top = _Reader(file, data, "", _TOP_KEYS)
     timing = _read_timing(_Reader(file, top.raw("timing"), "timing", _TIMING_KEYS))
     reward = _Reader(file, top.raw("reward", {}), "reward", _REWARD_KEYS)
-    reward_scale = reward.number("scale", 1.0, positive=True)
+    reward_scale = reward.number("scale", 1.0, positive=True, maximum=MAX_REWARD_SCALE,
+                                 unit=" veh")
 
-    network = read_network(build_network(find_sources(directory)))
+    sources = find_sources(directory)
+    network = read_network(build_network(sources))
+    _check_edge_speeds(sources.edges, network)
 
     od_tables = top.raw("od")
     if not isinstance(od_tables, list) or not od_tables:
@@ -171,7 +205,7 @@ def load_scenario(directory: Path | str) -> Scenario:
             top.fail(f"links.{link}: unknown edge {link!r}")
         reader = _Reader(file, table, f"links.{link}", _LINK_KEYS)
         link_params[link] = LinkModelParams(
-            **{k: reader.number(k, None, positive=True) if reader.has(k) else None
+            **{k: _read_link_number(reader, k) if reader.has(k) else None
                for k in sorted(_LINK_KEYS)})
         drop, cap = link_params[link].discharge_capacity, link_params[link].capacity
         if drop is not None and cap is not None and drop > cap:
@@ -204,10 +238,39 @@ def load_scenario(directory: Path | str) -> Scenario:
 
 
 def _read_timing(reader: _Reader) -> Timing:
-    interval = reader.integer("interval", positive=True)
-    intervals = reader.integer("intervals", positive=True)
-    clearance = reader.integer("clearance", nonnegative=True)
-    return Timing(interval=interval, intervals=intervals, clearance=clearance)
+    limit = " s (7 days, the longest episode)"
+    interval = reader.integer("interval", positive=True, maximum=MAX_EPISODE_S, unit=limit)
+    intervals = reader.integer("intervals", positive=True, maximum=MAX_EPISODE_S)
+    clearance = reader.integer("clearance", nonnegative=True, maximum=MAX_EPISODE_S, unit=limit)
+    timing = Timing(interval=interval, intervals=intervals, clearance=clearance)
+    if timing.cutoff > MAX_EPISODE_S:
+        reader.fail(f"timing: horizon (interval x intervals = {timing.horizon} s) + clearance "
+                    f"({clearance} s) = {timing.cutoff} s exceeds {MAX_EPISODE_S} s (7 days, "
+                    "the longest episode)")
+    return timing
+
+
+def _check_edge_speeds(edges_file: Path, network: RoadNetwork) -> None:
+    """Every edge's speed limit must lie in [MIN_SPEED_M_S, MAX_SPEED_M_S] (a speed of 0
+    would make its free-flow time infinite)."""
+    for edge in network.edges.values():
+        if not MIN_SPEED_M_S <= edge.speed <= MAX_SPEED_M_S:
+            raise ScenarioError(edges_file, f"edge {edge.id!r} has speed {edge.speed:g} m/s; "
+                                f"edge speeds must be in [{MIN_SPEED_M_S:g}, "
+                                f"{MAX_SPEED_M_S:g}] m/s")
+
+
+def _read_link_number(reader: _Reader, name: str) -> float:
+    """One CTM parameter of a [links.ID] table, within its bound."""
+    if name in ("capacity", "discharge_capacity"):
+        return reader.number(name, positive=True, maximum=MAX_CAPACITY_VEH_H_LANE,
+                             unit=" veh/h/lane")
+    if name == "jam_density":
+        return reader.number(name, positive=True, maximum=MAX_JAM_DENSITY_VEH_KM_LANE,
+                             unit=" veh/km/lane")
+    value = reader.number(name, positive=True)  # free_flow_speed
+    _check_range(reader, reader.key(name), value, MIN_SPEED_M_S, MAX_SPEED_M_S, " m/s")
+    return value
 
 
 def _read_od(reader: _Reader, network: RoadNetwork, timing: Timing) -> ODPair:
@@ -223,7 +286,8 @@ def _read_od(reader: _Reader, network: RoadNetwork, timing: Timing) -> ODPair:
     if not reachable(network, origin, destination):
         reader.fail(f"{where}: destination {destination!r} cannot be reached from {origin!r}")
 
-    demand = reader.numbers("demand", nonnegative=True)
+    demand = reader.numbers("demand", nonnegative=True, maximum=MAX_DEMAND_VEH_H,
+                            unit=" veh/h")
     if len(demand) != timing.intervals:
         reader.fail(f"{where}: demand has {len(demand)} values but timing.intervals is "
                     f"{timing.intervals} (one mean demand in veh/h per interval)")
@@ -234,6 +298,9 @@ def _read_od(reader: _Reader, network: RoadNetwork, timing: Timing) -> ODPair:
         raw_paths = reader.raw("paths")
         if not isinstance(raw_paths, list) or not raw_paths:
             reader.fail(f"{where}: paths must be a non-empty list of edge lists")
+        if len(raw_paths) > MAX_PATHS:
+            reader.fail(f"{where}: paths lists {len(raw_paths)} paths, at most {MAX_PATHS} "
+                        "are allowed")
         paths = []
         for i, raw in enumerate(raw_paths):
             if not isinstance(raw, list) or not raw or not all(isinstance(e, str) for e in raw):
@@ -250,7 +317,7 @@ def _read_od(reader: _Reader, network: RoadNetwork, timing: Timing) -> ODPair:
         if reader.has("max_overlap"):
             reader.fail(f"{where}: max_overlap only applies with k")
     else:
-        k = reader.integer("k", positive=True)
+        k = reader.integer("k", positive=True, maximum=MAX_PATHS, unit=" paths")
         max_overlap = reader.number("max_overlap", 0.9, positive=True)
         if max_overlap > 1:
             reader.fail(f"{where}: max_overlap must be in (0, 1]")
@@ -281,11 +348,18 @@ def _read_incident(reader: _Reader, network: RoadNetwork, timing: Timing) -> Inc
         reader.fail(f"{where}: end ({end:g} s) must be after start ({start:g} s)")
     if start >= timing.cutoff:
         reader.fail(f"{where}: starts after the episode cut-off ({timing.cutoff} s)")
+    if end > timing.cutoff:
+        reader.fail(f"{where}: end must be at most the episode cut-off ({timing.cutoff} s = "
+                    f"horizon + clearance), got {end:g} s")
     lanes_closed = reader.integer("lanes_closed", 0, nonnegative=True)
     lanes = network.edges[link].lanes
     if lanes_closed >= lanes:
         reader.fail(f"{where}: lanes_closed must be less than the {lanes} lane(s) of {link!r} "
                     "(a full closure would trap vehicles)")
-    speed = reader.number("speed", network.edges[link].speed, positive=True)
+    limit = network.edges[link].speed
+    speed = reader.number("speed", limit)
+    if not 0 < speed <= limit:
+        reader.fail(f"{where}: speed must be in (0, {limit:g}] m/s (the speed limit of "
+                    f"{link!r}), got {speed:g}")
     return Incident(id=incident_id, link=link, start=start, end=end,
                     lanes_closed=lanes_closed, speed=speed)

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import shlex
 from dataclasses import dataclass
+from pathlib import Path
 
 from transrl_sumo.errors import UsageError
 
@@ -19,6 +21,11 @@ RESERVED_OPTIONS = frozenset({
 MESOSCOPIC_OPTIONS = frozenset({"--mesosim", "--meso-ltm"})
 #: Values SUMO reads as false for a boolean option (case-insensitive).
 FALSE_VALUES = frozenset({"false", "0", "no", "off"})
+#: Options naming a file SUMO writes, besides every ``--*-output``.
+FILE_OPTIONS = frozenset({"--log", "-l", "--message-log", "--error-log", "--netstate-dump",
+                          "--ndump"})
+#: File names SUMO treats as "discard".
+NULL_FILES = frozenset({"NUL", "/dev/null"})
 
 
 @dataclass(frozen=True)
@@ -58,6 +65,42 @@ class SumoOptions:
         except ValueError as exc:
             raise UsageError(f"cannot parse --sumo-args {args!r}: {exc}") from None
         return cls(extra_args=tokens, **kwargs)  # type: ignore[arg-type]
+
+    def output_files(self) -> list[tuple[str, str]]:
+        """(option, file) of every file ``extra_args`` asks SUMO to write."""
+        files = []
+        for i, token in enumerate(self.extra_args):
+            name, has_value, value = token.partition("=")
+            if not (name.startswith("-") and (name.endswith("-output") or name in FILE_OPTIONS)):
+                continue
+            if not has_value:
+                if i + 1 == len(self.extra_args):
+                    continue  # SUMO will refuse the missing value itself
+                value = self.extra_args[i + 1]
+            files.append((name, value))
+        return files
+
+    def check_output_files(self) -> None:
+        """Refuse an output file whose directory is missing or not writable, before SUMO
+        starts: SUMO fails on it, and after a bad ``--statistic-output`` libsumo can neither
+        close nor start again in the same process. Paths are relative to the working
+        directory (not checked with ``--output-prefix``).
+
+        Raises:
+            UsageError: naming the option, the file and the problem.
+        """
+        if any(t.partition("=")[0] == "--output-prefix" for t in self.extra_args):
+            return
+        for option, file in self.output_files():
+            if file in NULL_FILES:
+                continue
+            parent = Path(file).parent
+            if not parent.is_dir():
+                raise UsageError(f"SUMO option {option} {file}: directory {parent} does not "
+                                 "exist")
+            if not os.access(parent, os.W_OK):
+                raise UsageError(f"SUMO option {option} {file}: directory {parent} is not "
+                                 "writable")
 
     def defaults(self) -> dict[str, str]:
         """Project defaults as option -> value (before ``extra_args`` overrides)."""

@@ -5,6 +5,12 @@ libsumo holds a single simulation per process and silently restarts it on a seco
 start a second one (run parallel environments in subprocesses, e.g. SB3 ``SubprocVecEnv``).
 That record is the only module-level state of the package; it mirrors libsumo's own.
 
+SUMO writes its own ``Error:`` lines to the process's stderr (file descriptor 2, below Python)
+before libsumo raises. While SUMO starts, the session captures them and folds the first into
+a one-line :class:`SimulationError` whose ``detail`` attribute keeps the full text. The
+detector file lives in a temporary directory from :meth:`SumoSession.start` to
+:meth:`SumoSession.close` (also removed at process exit).
+
 Time accounting (step length 1 s, time starts at 0). After the step that executes second ``t``
 (``getTime()`` goes from t to t+1), SUMO records vehicles that arrived in it with arrival time
 ``t``. A vehicle scheduled at ``s`` and arriving at ``a`` therefore contributes ``a - s`` seconds
@@ -201,6 +207,7 @@ class SumoSession:
         """
         global _live_session
         self.close()
+        self.options.check_output_files()
         if self.options.gui:
             sumo_binary("sumo-gui")  # one line if it is missing
             _require_display()
@@ -241,10 +248,15 @@ class SumoSession:
             with capture:
                 libsumo.start(command)
                 self._add_routes(libsumo)
-        except libsumo.TraCIException as exc:
+        except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
+            error = sumo_failure("SUMO refused to start", exc, capture.text)
             if libsumo.simulation.isLoaded():
-                libsumo.close()
-            raise sumo_failure("SUMO refused to start", exc, capture.text) from None
+                try:
+                    libsumo.close()
+                except (libsumo.TraCIException, libsumo.FatalTraCIError) as stuck:
+                    error.detail += (f"\nlibsumo could not close after the failure ({stuck}): "
+                                     "it cannot start again in this process")
+            raise error from None
         capture.replay()
         return libsumo
 

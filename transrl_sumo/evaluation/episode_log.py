@@ -1,0 +1,100 @@
+"""A durable record of finished evaluation episodes, so that a re-run skips them.
+
+``<out>/episode_log.jsonl`` holds one JSON object per line, ``{"key": ..., "row": {...}}``,
+appended (flushed and fsync'd) as each (policy, episode) finishes. The key is a hash of
+everything the row depends on (:func:`episode_keys`): the content of the scenario's files, beta,
+incidents, the assignment settings, the policy specification (for a trained model also the
+SHA-256 of its model.zip and config.json), the episode index and its seed. A re-run of an
+evaluation reuses the rows whose keys it needs and simulates only the others; a torn last line
+(a crash while writing) is dropped. Lines of other evaluations into the same directory stay in
+the file, unused. Not in the key: the toolkit's own code (after changing it, delete the file).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable
+from dataclasses import asdict
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from transrl_sumo.cache import cache_key, file_digest
+from transrl_sumo.io import atomic_write_text
+
+EPISODE_LOG = "episode_log.jsonl"
+
+
+def _scenario_digest(directory: Path) -> dict[str, str]:
+    return {p.name: file_digest(p) for p in sorted(Path(directory).iterdir()) if p.is_file()}
+
+
+def _policy_identity(spec: str) -> dict[str, Any]:
+    if not spec.endswith(".zip"):
+        return {"spec": spec}
+    model = Path(spec)
+    return {"spec": spec, "model": file_digest(model),
+            "config": file_digest(model.parent / "config.json")}
+
+
+def episode_keys(scenario_dir: Path, config: Any, tasks: Iterable[tuple[str, int, int]]
+                 ) -> list[str]:
+    """One key per (spec, episode, seed) task of an evaluation ``config`` (see module)."""
+    common = {"scenario": _scenario_digest(scenario_dir), "beta": config.beta,
+              "incidents": list(config.incidents),
+              "context": json.loads(json.dumps(asdict(config.context), default=str))}
+    identities: dict[str, dict[str, Any]] = {}
+    keys = []
+    for spec, episode, seed in tasks:
+        if spec not in identities:
+            identities[spec] = _policy_identity(spec)
+        keys.append(cache_key("evaluation_episode", {**common, "policy": identities[spec],
+                                                     "episode": episode, "seed": seed}))
+    return keys
+
+
+def read_episode_log(path: Path) -> dict[str, dict]:
+    """Key -> row of every complete line of the log (none if it does not exist).
+
+    A torn or garbled line ends the log: it and anything after it are removed from the file,
+    so later appends start on a clean line.
+    """
+    if not path.exists():
+        return {}
+    rows: dict[str, dict] = {}
+    good: list[str] = []
+    lines = path.read_text(encoding="utf-8", errors="replace").split("\n")
+    complete, tail = lines[:-1], lines[-1]  # the text after the last newline is torn
+    for line in complete:
+        try:
+            entry = json.loads(line)
+            rows[str(entry["key"])] = dict(entry["row"])
+        except (ValueError, KeyError, TypeError):
+            tail = "torn"
+            break
+        good.append(line)
+    if tail:
+        atomic_write_text(path, "".join(f"{line}\n" for line in good))
+    return rows
+
+
+class EpisodeLogWriter:
+    """Appends rows to the log, each one flushed and fsync'd before :meth:`append` returns."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._handle: Any = None
+
+    def __enter__(self) -> EpisodeLogWriter:
+        self._handle = open(self.path, "a", encoding="utf-8")
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 traceback: TracebackType | None) -> None:
+        self._handle.close()
+
+    def append(self, key: str, row: dict) -> None:
+        self._handle.write(json.dumps({"key": key, "row": row}) + "\n")
+        self._handle.flush()
+        os.fsync(self._handle.fileno())
