@@ -41,7 +41,7 @@ CASES = [
     ("mismatch-seed", ["simulate", T, "--mismatch-seed", "-5"], ["--mismatch-seed", "got -5"]),
     ("episodes-0", ["simulate", T, "--episodes", "0"], ["--episodes", "[1, 100000]"]),
     ("episodes-text", ["simulate", T, "--episodes", "ten"],
-     ["argument --episodes: must be an integer in [1, 100000], got 'ten'"]),
+     ["--episodes must be an integer in [1, 100000], got 'ten'"]),
     ("beta-huge", ["simulate", T, "--beta", "1e6"], ["--beta", "in [0, 1]", "1000000.0"]),
     ("beta-nan", ["simulate", T, "--beta", "nan"], ["--beta", "finite", "got nan"]),
     ("beta-negative", ["simulate", T, "--beta", "-1"], ["--beta", "got -1.0"]),
@@ -55,7 +55,7 @@ CASES = [
     ("mismatch-range", ["simulate", T, "--mismatch", "0.5:0.2"],
      ["--mismatch", "0 <= LOW <= HIGH < 1", "0.5:0.2"]),
     ("mismatch-syntax", ["simulate", T, "--mismatch", "0.1"],
-     ["argument --mismatch", "LOW:HIGH"]),
+     ["--mismatch must look like LOW:HIGH"]),
     ("unknown-flag", ["simulate", T, "--episode-count", "3"], ["unrecognized arguments"]),
     ("missing-network", ["simulate"], ["required: network"]),
     ("demand-negative-seed", [*SO, "--demand", "episode:-1"], ["--demand", "got -1"]),
@@ -64,7 +64,7 @@ CASES = [
      ["--beta", "[0, 1]"]),
     ("solve-beta-huge", [*SO, "--demand", "episode:3", "--beta", "1e6"], ["--beta", "[0, 1]"]),
     ("solve-method", ["solve", T, "--method", "nash", "--out", "{out}"],
-     ["argument --method: must be so or ue"]),
+     ["--method must be so or ue, got 'nash'"]),
     ("max-iter", [*SO, "--max-iter", "0"], ["--max-iter", "[1, 10000]"]),
     ("dt", [*SO, "--dt", "0"], ["--dt", "[0.1, 60]"]),
     ("mismatch-on-sumo", [*SO, "--model", "sumo", "--mismatch", "0.1:0.2"],
@@ -76,7 +76,8 @@ CASES = [
     ("sigma-zero", [*TRAIN, "--sigma", "0"], ["--sigma", "in (0, 1]"]),
     ("alpha-nan", [*TRAIN, "--alpha", "nan"], ["--alpha", "or 'auto'", "got nan"]),
     ("alpha-negative", [*TRAIN, "--alpha", "-1"], ["--alpha", "[0, 100]"]),
-    ("alpha-text", [*TRAIN, "--alpha", "automatic"], ["argument --alpha", "'auto'"]),
+    ("alpha-text", [*TRAIN, "--alpha", "automatic"],
+     ["--alpha must be a number or 'auto', got 'automatic'"]),
     ("checkpoint-every-0", [*TRAIN, "--checkpoint-every", "0"],
      ["--checkpoint-every", "[1, 100000]"]),
     ("checkpoint-every-negative", [*TRAIN, "--checkpoint-every", "-1"],
@@ -147,13 +148,13 @@ def test_bad_input_fails_at_once_in_one_line(argv: list[str], texts: list[str],
 
 
 def test_unwritable_out_is_refused_before_work(tmp_path: Path, capsys) -> None:
-    if os.geteuid() == 0:
-        pytest.skip("root can write anywhere")
     locked = tmp_path / "locked"
     locked.mkdir()
     locked.chmod(0o500)
+    # root writes through permissions: /proc refuses new directories to everyone
+    out = Path("/proc/transrl-out") if os.geteuid() == 0 else locked / "out"
     try:
-        code = main([*[a.format(out=locked / "out") for a in SO]])
+        code = main([a.format(out=out) for a in SO])
     finally:
         locked.chmod(0o700)
     err = capsys.readouterr().err.splitlines()
@@ -243,9 +244,15 @@ def test_constant_ratios_within_rounding_are_accepted(capsys) -> None:
     assert capsys.readouterr().err == ""
 
 
-def test_absurd_demand_is_refused_before_scheduling(make_scenario) -> None:
-    from tests.conftest import tiny_toml
-    from transrl_sumo.demand import MAX_EPISODE_VEHICLES, realise_demand, sample_rates
+def test_absurd_demand_is_refused_before_scheduling() -> None:
+    import numpy as np
+
+    from transrl_sumo.demand import (
+        MAX_EPISODE_VEHICLES,
+        check_total,
+        realise_demand,
+        sample_rates,
+    )
     from transrl_sumo.scenario import load_scenario
 
     tiny = load_scenario(TINY)
@@ -253,9 +260,10 @@ def test_absurd_demand_is_refused_before_scheduling(make_scenario) -> None:
         realise_demand(tiny, 1e6, 0)  # 2.1e7 vehicles in four minutes
     with pytest.raises(UsageError, match=r"demand seed must be an integer in \[0, "):
         sample_rates(tiny, 0.1, -1)
-    huge = load_scenario(make_scenario(tiny_toml(demand="demand = [1e12, 1e12, 1e12, 1e12]")))
-    with pytest.raises(UsageError, match="mean demand totals 6.67e\\+10 vehicles"):
-        realise_demand(huge, 0.0, None)
+    rates = np.full((2, 4), 9e9)  # veh/h: 2 ODs x 4 intervals of 60 s = 1.2e9 vehicles
+    with pytest.raises(UsageError, match=r"^mean demand totals 1.2e\+09 vehicles, above"):
+        check_total(rates, 60, "mean demand")
+    check_total(np.full((2, 4), MAX_EPISODE_VEHICLES * 3600 / (8 * 60)), 60, "exactly at it")
 
 
 def test_a_setting_default_must_pass_its_own_bounds() -> None:

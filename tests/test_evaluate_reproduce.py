@@ -62,3 +62,60 @@ def test_reproduce_smoke_budget(tmp_path: Path) -> None:
         rows = pd.read_csv(tmp_path / "beta-0.1" / run / "episodes.csv")
         share = (rows["ttt"] > rows["ue_ttt"]).mean()
         assert training.loc[run, "share_worse_than_ue"] == pytest.approx(share)
+
+
+def test_evaluate_rerun_simulates_only_missing_episodes(tmp_path: Path) -> None:
+    from transrl_sumo.evaluation.evaluate import EvaluationConfig, evaluate
+
+    config = EvaluationConfig(policies=("shortest", "constant:0.3,0.7"), episodes=2, seed=3,
+                              workers=1)
+    evaluate(str(TINY), config, tmp_path)
+    log = tmp_path / "episode_log.jsonl"
+    lines = log.read_text().splitlines()
+    assert len(lines) == 4  # one durable line per (policy, episode)
+    first = pd.read_csv(tmp_path / "episodes.csv")
+    evaluate(str(TINY), config, tmp_path)  # finished: nothing simulated, the very same table
+    assert log.read_text().splitlines() == lines
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "episodes.csv"), first,
+                                  check_exact=True)
+    # interrupted while writing the third row: two complete lines and a torn one
+    log.write_text("\n".join(lines[:2]) + "\n" + lines[2][:25])
+    evaluate(str(TINY), config, tmp_path)
+    again = log.read_text().splitlines()
+    assert again[:2] == lines[:2] and len(again) == 4  # exactly the two missing ones re-run
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "episodes.csv").drop(
+        columns="wall_seconds"), first.drop(columns="wall_seconds"), check_exact=True)
+    # another beta is another evaluation: nothing reused
+    evaluate(str(TINY), EvaluationConfig(policies=config.policies, episodes=2, seed=3,
+                                         beta=0.2, workers=1), tmp_path)
+    assert len(log.read_text().splitlines()) == 8
+
+
+def test_reproduce_rerun_skips_finished_runs_and_episodes(tmp_path: Path, monkeypatch) -> None:
+    from transrl_sumo import reproduce as study
+    from transrl_sumo.rl.teacher import TeacherConfig
+
+    network = str(TINY)
+    monkeypatch.setitem(study.MISMATCH, network, None)
+    monkeypatch.setitem(study.BUDGETS, "tiny", study.Budget(
+        "tiny", {network: 2}, 2, (0.1,), {network: (0.1,)}, 10, 2,
+        TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=100), n_envs=1))
+    reproduce(network, "tiny", tmp_path, workers=1)
+    beta_dir = tmp_path / "beta-0.1"
+    runs = ["transrl(sigma=0.1)", "sac", "ppo"]
+    models = {run: (beta_dir / run / "model.zip").stat().st_mtime_ns for run in runs}
+    log = beta_dir / "evaluation" / "episode_log.jsonl"
+    lines = log.read_text().splitlines()
+    assert len(lines) == 6 * 2  # ue, pre-dso, dso and three models x 2 episodes
+    summary = pd.read_csv(tmp_path / "summary.csv")
+    # interrupted: ppo's run had not written its finished marker, the evaluation 3 rows
+    (beta_dir / "ppo" / "finished.json").unlink()
+    log.write_text("\n".join(lines[:3]) + "\n")
+    reproduce(network, "tiny", tmp_path, workers=1)
+    for run in runs[:2]:  # finished runs untouched
+        assert (beta_dir / run / "model.zip").stat().st_mtime_ns == models[run]
+    assert (beta_dir / "ppo" / "finished.json").exists()
+    again = log.read_text().splitlines()
+    assert again[:3] == lines[:3] and len(again) == 12  # only the 9 missing episodes re-run
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "summary.csv"), summary,
+                                  check_exact=True)

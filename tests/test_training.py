@@ -141,16 +141,17 @@ def test_extending_a_finished_run_equals_the_longer_run(tmp_path: Path,
 def test_sigterm_writes_a_checkpoint_and_resume_is_exact(tmp_path: Path,
                                                          sac_reference: Path) -> None:
     def terminate(done: int) -> None:
-        if done == 1:
+        if done == 3:
             os.kill(os.getpid(), signal.SIGTERM)
 
-    with pytest.raises(TrainingInterrupted, match="SIGTERM after 2 episodes"):
-        train(str(TINY), _sac(checkpoint_episodes=3), tmp_path, progress=terminate)
-    # not due by the period (3), written because of the signal at the next round boundary
-    assert _latest(tmp_path) == "episodes-000002"
+    with pytest.raises(TrainingInterrupted, match="SIGTERM after 4 episodes"):
+        train(str(TINY), _sac(checkpoint_episodes=5), tmp_path, progress=terminate)
+    # not due by the period (5), written because of the signal at the next round boundary;
+    # past SAC's warm-up (2 episodes), so the continuation depends on every restored RNG
+    assert _latest(tmp_path) == "episodes-000004"
     assert (tmp_path / "config.json").exists() and not (tmp_path / "finished.json").exists()
     (tmp_path / "episodes.csv").unlink()  # documented fallback: rebuilt from the checkpoint
-    train(str(TINY), _sac(checkpoint_episodes=3), tmp_path, resume=True)
+    train(str(TINY), _sac(checkpoint_episodes=5), tmp_path, resume=True)
     _assert_same_run(tmp_path, sac_reference)
 
 
@@ -159,7 +160,7 @@ def test_a_killed_sumo_worker_is_recovered_with_the_same_rows(
     killed = []
 
     def kill_once(done: int) -> None:
-        if done == 4 and not killed:  # the checkpoint at 4 fails: recovered from the one at 2
+        if done == 6 and not killed:  # the final checkpoint fails: recovered from the one at 4
             victim = _worker_pids()[0]
             os.kill(victim, signal.SIGKILL)
             killed.append(victim)
@@ -169,7 +170,7 @@ def test_a_killed_sumo_worker_is_recovered_with_the_same_rows(
     assert killed
     warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1 and "\n" not in warnings[0]
-    assert "restarted the workers from the checkpoint after 2 episodes" in warnings[0]
+    assert "restarted the workers from the checkpoint after 4 episodes" in warnings[0]
     assert list(episodes["seed"]) == list(range(6))
     _assert_same_run(tmp_path, sac_reference)
 
@@ -180,18 +181,19 @@ def test_a_crash_inside_a_checkpoint_keeps_the_previous_one(
     write_part = checkpoint_module._write_part
     calls = []
 
-    def crash_on_second(path: Path, data: bytes) -> None:
+    def crash_on_third(path: Path, data: bytes) -> None:
         calls.append(path.name)
-        if path.name == part and calls.count(part) == 2:
+        if path.name == part and calls.count(part) == 3:  # checkpoints at 2, 4, 6 (final)
             raise OSError("disk full (simulated)")
         write_part(path, data)
 
-    monkeypatch.setattr(checkpoint_module, "_write_part", crash_on_second)
+    monkeypatch.setattr(checkpoint_module, "_write_part", crash_on_third)
     with pytest.raises(OSError, match="simulated"):
         train(str(TINY), _sac(), tmp_path)
     monkeypatch.undo()
-    assert _latest(tmp_path) == "episodes-000002"
-    assert CheckpointStore(tmp_path / "checkpoints").latest().episodes == 2  # verified whole
+    assert _latest(tmp_path) == "episodes-000004"
+    assert CheckpointStore(tmp_path / "checkpoints").latest().episodes == 4  # verified whole
+    assert not (tmp_path / "finished.json").exists()
     assert (tmp_path / "config.json").exists()
     train(str(TINY), _sac(), tmp_path, resume=True)
     _assert_same_run(tmp_path, sac_reference)

@@ -48,7 +48,7 @@ def mismatch_problem(value: Any) -> str | None:
         return f"must be a (LOW, HIGH) pair of finite numbers or None, got {value!r}"
     low, high = value
     if not 0 <= low <= high < 1:
-        return (f"must satisfy 0 <= LOW <= HIGH < 1 (speeds and capacities are scaled by "
+        return (f"needs 0 <= LOW <= HIGH < 1 (speeds and capacities are scaled by "
                 f"1 +- U[LOW, HIGH]), got {low:g}:{high:g}")
     return None
 

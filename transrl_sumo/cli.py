@@ -20,6 +20,7 @@ import contextlib
 import dataclasses
 import json
 import logging
+import re
 import sys
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -76,7 +77,9 @@ class ArgumentParser(argparse.ArgumentParser):
     :class:`CommandLineError`, which :func:`main` prints. ``--help`` works as usual."""
 
     def error(self, message: str) -> NoReturn:
-        raise CommandLineError(message)
+        # "argument --beta: must be ..." -> "--beta must be ...", as for the checks of fields
+        raise CommandLineError(re.sub(r"^argument (--[\w-]+): (must|needs) ", r"\1 \2 ",
+                                      message))
 
 
 @dataclass(frozen=True)

@@ -166,6 +166,9 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
         progress(len(rows))
     if todo:
         context = multiprocessing.get_context("forkserver")
+        # workers fork from a server that imported torch/SB3/libsumo once (effective only if
+        # the process's forkserver is not running yet)
+        context.set_forkserver_preload([__name__])
         with ProcessPoolExecutor(max_workers=config.workers, mp_context=context,
                                  initializer=_init_worker,
                                  initargs=(str(directory), config)) as pool, \

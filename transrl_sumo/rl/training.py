@@ -107,9 +107,9 @@ FINISHED = "finished.json"
 RUN_FILES = (CONFIG, "episodes.csv", "teacher.pt", "teacher.json", "model.zip",
              "reward_baseline.json", FINISHED)
 
-#: Largest fixed KL temperature of TransRL (RECONSTRUCTED after an accidental overwrite:
-#: the value of the original definition is unknown; rewards are of order 1 per step).
-MAX_ALPHA = 10.0
+#: Largest fixed KL temperature: rewards are of order 1 per step, so beyond it the reward is
+#: negligible next to the KL term and the learner only copies the teacher.
+MAX_ALPHA = 100.0
 
 
 def parse_alpha(text: str) -> float | str:

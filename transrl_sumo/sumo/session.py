@@ -523,6 +523,23 @@ class SumoSession:
         """Vehicles currently driving (inserted and not arrived)."""
         return int(self._require().vehicle.getIDCount())
 
+    def vehicles_by_route(self, links: Sequence[str]) -> dict[str, int]:
+        """Vehicles now on any of ``links``, per route id (:func:`route_id`); read-only.
+
+        A vehicle waiting to be inserted (scheduled before now, not yet in the network: the
+        insertion backlog) counts as on its departure edge.
+        """
+        sim = self._require()
+        wanted = set(links)
+        ids = [v for link in wanted for v in sim.edge.getLastStepVehicleIDs(link)]
+        ids += [v for v in sim.simulation.getPendingVehicles()
+                if sim.vehicle.getRoute(v)[0] in wanted]
+        counts: dict[str, int] = {}
+        for vehicle in ids:
+            route = sim.vehicle.getRouteID(vehicle)
+            counts[route] = counts.get(route, 0) + 1
+        return counts
+
     def _require(self) -> Any:
         if self._sim is None:
             raise SimulationError("the SUMO session is not running (call start first)")
