@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ from transrl_sumo.evaluation.metrics import summarise_policies
 from transrl_sumo.evaluation.plots import (
     PlotStyle,
     draw_policy_evolution,
+    plot_paired_differences,
     plot_policy_evolution,
     plot_training_curves,
     plot_ttt_distribution,
@@ -50,12 +52,13 @@ def test_markdown_holds_formatted_numbers() -> None:
     text = summary_markdown(summary, "Tiny network")
     lines = text.splitlines()
     assert lines[0] == "## Tiny network"
-    assert lines[2] == "| Policy | Mean TTT (veh·h) | SD | CVaR50% | CTTRaR50% |"
+    assert lines[2] == "| Policy | Mean TTT ± SE (veh·h) | SD | CVaR50% | CTTRaR50% |"
     assert lines[3] == "|:---|---:|---:|---:|---:|"
-    # tr: mean 1.75, SD sqrt(2.75/3) = 0.957, CVaR 2.5, CTTRaR 1.0
-    assert lines[4] == "| tr | 1.75 | 0.96 | 2.50 | 1.00 |"
-    # ue: mean 2.5, SD sqrt(5/3) = 1.291, CVaR 3.5, CTTRaR 0
-    assert lines[5] == "| ue | 2.50 | 1.29 | 3.50 | 0.00 |"
+    # tr: mean 1.75, SD sqrt(2.75/3) = 0.957, SE 0.957 / 2, CVaR 2.5, CTTRaR 1.0
+    assert lines[4] == "| tr | 1.75 ± 0.48 | 0.96 | 2.50 | 1.00 |"
+    # ue: mean 2.5, SD sqrt(5/3) = 1.291, SE 0.645, CVaR 3.5, CTTRaR 0
+    assert lines[5] == "| ue | 2.50 ± 0.65 | 1.29 | 3.50 | 0.00 |"
+    assert "Δ vs" not in text  # no pre-dso: no paired column, no method line
     assert "Episodes per policy: n = 4." in text
     assert "ceil(0.5·n)" in text
 
@@ -66,12 +69,62 @@ def test_markdown_groups_and_missing_values() -> None:
     summary = summarise_policies(pd.concat([first, second]), group_by=["beta"])
     text = summary_markdown(summary, "By beta", style=TableStyle(decimals=1))
     lines = text.splitlines()
-    assert lines[2] == "| Policy | Mean TTT (veh·h) | SD | CVaR10% | CTTRaR10% |"
+    assert lines[2] == "| Policy | Mean TTT ± SE (veh·h) | SD | CVaR10% | CTTRaR10% |"
     assert lines[4] == "| **beta = 0.5** (n = 4) |  |  |  |  |"
-    assert lines[5] == "| tr | 1.8 | 1.0 | 3.0 | 1.0 |"  # share 0.1: one worst episode
-    assert lines[6] == "| ue | 2.5 | 1.3 | 4.0 | 0.0 |"
+    assert lines[5] == "| tr | 1.8 ± 0.5 | 1.0 | 3.0 | 1.0 |"  # share 0.1: one worst episode
+    assert lines[6] == "| ue | 2.5 ± 0.6 | 1.3 | 4.0 | 0.0 |"
     assert lines[7] == "| **beta = 1.0** (n = 4) |  |  |  |  |"
-    assert lines[8] == "| tr | 1.8 | 1.0 | 3.0 | – |"
+    assert lines[8] == "| tr | 1.8 ± 0.5 | 1.0 | 3.0 | – |"
+
+
+def _with_pre_dso() -> pd.DataFrame:
+    """_episodes plus pre-dso (2, 2, 3, 3 veh·h on seeds 1-4)."""
+    pre = _episodes().query("policy == 'ue'").assign(policy="pre-dso")
+    pre["ttt"] = np.array([2.0, 2.0, 3.0, 3.0]) * H
+    return pd.concat([_episodes(), pre], ignore_index=True)
+
+
+def test_markdown_shows_paired_interval_and_method() -> None:
+    text = summary_markdown(summarise_policies(_with_pre_dso(), share=0.5), "Paired")
+    lines = text.splitlines()
+    assert lines[2] == ("| Policy | Mean TTT ± SE (veh·h) | SD | CVaR50% | CTTRaR50% | "
+                        "Δ vs pre-dso [95% CI] |")
+    assert lines[3] == "|:---|---:|---:|---:|---:|---:|"
+    # tr - pre-dso = -1, -1, -1, 0: mean -0.75, SE 0.25, t_{0.975,3} = 3.1824 ->
+    # [-1.5456, 0.0456]
+    assert lines[4] == "| tr | 1.75 ± 0.48 | 0.96 | 2.50 | 1.00 | -0.75 [-1.55, 0.05] |"
+    # ue - pre-dso = -1, 0, 0, 1: mean 0, SE sqrt(2/3) / 2 = 0.408 -> +-1.299
+    assert lines[5] == "| ue | 2.50 ± 0.65 | 1.29 | 3.50 | 0.00 | 0.00 [-1.30, 1.30] |"
+    assert lines[6] == "| pre-dso | 2.50 ± 0.29 | 0.58 | 3.00 | 0.50 | 0.00 [0.00, 0.00] |"
+    method = [line for line in lines if line.startswith("Δ vs pre-dso:")]
+    assert len(method) == 1
+    assert "paired Student-t interval, mean ± t(n−1)·SD(Δ)/√n" in method[0]
+    assert "Pooled rows" not in method[0]
+    # after a CSV round trip the column is found by name; the level can be given
+    back = pd.read_csv(io.StringIO(summarise_policies(_with_pre_dso(), confidence=0.9)
+                                   .to_csv(index=False)))
+    assert "Δ vs pre-dso [90% CI]" in summary_markdown(back, "again", confidence=0.9)
+    # another reference
+    other = summarise_policies(_with_pre_dso(), share=0.5, paired_with="ue")
+    assert "| tr | 1.75 ± 0.48 | 0.96 | 2.50 | 1.00 | -0.75 [-1.55, 0.05] |" in (
+        summary_markdown(other, "vs ue"))  # tr - ue is also -1, -1, -1, 0
+
+
+def test_markdown_pooled_rows_and_groups_without_the_reference() -> None:
+    first = _with_pre_dso().assign(beta=0.5)
+    second = _episodes().assign(beta=1.0)  # no pre-dso here
+    frame = pd.concat([first, second], ignore_index=True)
+    frame["family"] = frame["policy"]
+    frame["policy"] = frame["policy"].replace({"tr": "tr #0"})
+    copy = frame[frame["family"] == "tr"].assign(policy="tr #1")  # same TTT: pooled = each
+    summary = summarise_policies(pd.concat([frame, copy]), share=0.5, group_by=["beta"],
+                                 by_family=True)
+    lines = summary_markdown(summary, "Pooled").splitlines()
+    assert lines[5] == ("| tr (pooled, 2 units) | 1.75 ± 0.48 | 0.96 | 2.50 | 1.00 | "
+                        "-0.75 [-1.55, 0.05] |")
+    assert lines[9] == "| tr (pooled, 2 units) | 1.75 ± 0.48 | 0.96 | 2.50 | 1.00 | – |"
+    assert lines[10] == "| ue | 2.50 ± 0.65 | 1.29 | 3.50 | 0.00 | – |"
+    assert "Pooled rows first average TTT and Δ per demand seed" in lines[-1]
 
 
 def test_write_summary_files(tmp_path: Path) -> None:
@@ -100,6 +153,17 @@ def test_ttt_distribution_grouped_png(tmp_path: Path) -> None:
                                  group_by=["beta"], style=PlotStyle(dpi=40))
     # 4 panels, 3 per row: 2 rows of 4.5 in, 3 x 0.6 x 8 in wide
     _assert_png(path, round(0.6 * 3 * 8 * 40), 2 * 180)
+
+
+def test_paired_differences_png(tmp_path: Path) -> None:
+    frames = [_with_pre_dso().assign(beta=b) for b in (0.1, 0.2)]
+    summary = summarise_policies(pd.concat(frames), group_by=["beta"])
+    path = plot_paired_differences(summary, tmp_path / "diff.png", "vs pre-DSO",
+                                   style=PlotStyle(dpi=40))
+    _assert_png(path, round(0.6 * 2 * 8 * 40), 180)  # 2 panels side by side
+    with pytest.raises(ValueError, match="no paired difference"):
+        plot_paired_differences(summarise_policies(_episodes()), tmp_path / "x.png", "x")
+    assert not (tmp_path / "x.png").exists()
 
 
 def test_training_curves_png(tmp_path: Path) -> None:

@@ -100,14 +100,13 @@ def check_inputs(network: str | Path, config: EvaluationConfig, out_dir: Path | 
     Raises:
         TransRLError: one line naming the field, file or specification.
     """
-    out = check_output_dir(out_dir, "out_dir")
     scenario = resolve_scenario(network)
     problem = incident_problem(scenario, config.incidents)
     if problem is not None:
         raise SettingError(EvaluationConfig, "incidents", problem)
     for spec in config.policies:
         check_policy_spec(spec, scenario)
-    return out
+    return check_output_dir(out_dir, "out_dir")  # last: a refused run leaves no new folder
 
 
 @dataclass

@@ -12,12 +12,33 @@ Definitions (the paper's reliability measure, ``x`` = ``share``, 10 % by default
 
 Episode data (a :class:`pandas.DataFrame`, one row per episode) holds TTT in veh·s in the
 column ``ttt``; :func:`summarise_policies` reports veh·h.
+
+Telling methods apart (paired comparison on common random demand):
+
+* The paired difference of a policy to a reference (pre-DSO by default) is, per common demand
+  seed ``s``, ``d_s = TTT_policy(s) - TTT_reference(s)``; its mean with the Student-t
+  interval ``mean -/+ t_{0.975, n-1} * SD(d) / sqrt(n)`` over the ``n`` demand seeds
+  (:func:`paired_difference`, :func:`mean_interval`; t quantiles by :func:`t_quantile`,
+  no SciPy needed).
+* Pooling over training seeds (a policy *family*, :func:`with_families`) and over cells such
+  as mismatch draws (``pool_over``): per demand seed, ``d_s`` is averaged over the training
+  seeds of the family (within each cell, against that cell's reference) and then over the
+  cells; the t-interval is taken over demand seeds of these averages. Its mean is the mean of
+  the per-training-seed (per-draw) mean differences, the pairing by demand seed is kept, and
+  the interval covers demand variability conditional on the trained models and the draws
+  (two training seeds cannot estimate the spread between training runs; the per-seed rows
+  show it).
+* :func:`episodes_for_half_width` turns pilot differences into an evaluation count.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from statistics import NormalDist
 
 import numpy as np
 import numpy.typing as npt
@@ -28,9 +49,11 @@ SECONDS_PER_HOUR = 3600.0
 
 SUMMARY_VALUE_COLUMNS = (
     "policy",
+    "units",
     "episodes",
     "mean_ttt_veh_h",
     "sd_ttt_veh_h",
+    "se_veh_h",
     "cvar_veh_h",
     "cttrar_veh_h",
     "improvement_vs_reference",
@@ -289,8 +312,6 @@ def episodes_for_half_width(diffs: npt.ArrayLike, target: float,
     return n
 
 
-
-
 def _group_label(group_by: Sequence[str], key: tuple) -> str:
     if not group_by:
         return "all episodes"
@@ -375,13 +396,13 @@ def assign_training_seeds(episodes: pd.DataFrame, train_seeds: Mapping[str, int]
     if column not in episodes.columns:
         raise ValueError(f"episodes lack column {column!r}")
     frame = with_families(episodes)
-    seeds = frame[column].map(train_seeds)
-    learned = seeds.notna()
-    frame.loc[learned, "family"] = frame.loc[learned, "policy"]
-    frame.loc[learned, "train_seed"] = seeds[learned].astype(float)
-    frame.loc[learned, "policy"] = [member_name(str(f), int(s)) for f, s in
-                                    zip(frame.loc[learned, "family"], seeds[learned],
-                                        strict=True)]
+    seeds = frame[column].map(train_seeds).to_numpy(dtype=float)
+    learned = ~np.isnan(seeds)
+    family = frame["policy"].to_numpy()[learned]
+    frame.loc[learned, "family"] = family
+    frame.loc[learned, "train_seed"] = seeds[learned]
+    frame.loc[learned, "policy"] = [member_name(str(f), int(s))
+                                    for f, s in zip(family, seeds[learned], strict=True)]
     return frame
 
 
@@ -412,14 +433,14 @@ class _Pooled:
     units: int  # members summed over cells (1 for a plain policy)
 
 
-def _cells(group: pd.DataFrame, pool_over: list[str], label: str
-           ) -> list[tuple[str, pd.DataFrame]]:
+def _cells(group: pd.DataFrame, pool_over: list[str], label: str,
+           reference: str | None = None) -> list[tuple[str, pd.DataFrame]]:
     """The cells pooled into one group, each checked for common seeds, with equal seeds."""
     cells = [(label if not pool_over else f"{label}, {_group_label(pool_over, key)}", rows)
              for key, rows in split_groups(group, pool_over)]
     seed_sets = []
     for cell_label, rows in cells:
-        check_common_seeds(rows, cell_label)
+        check_common_seeds(rows, cell_label, reference)
         seed_sets.append(set(rows["seed"].tolist()))
     for (cell_label, _), seeds in zip(cells, seed_sets, strict=True):
         if seeds != seed_sets[0]:
@@ -495,7 +516,7 @@ def paired_differences(episodes: pd.DataFrame, policy: str, reference: str, *,
     """
     frame, key_col = _prepare(episodes, by_family, pool_over)
     _check_finite(frame, "all episodes")
-    cells = _cells(frame, list(pool_over), "all episodes")
+    cells = _cells(frame, list(pool_over), "all episodes", reference)
     pooled = {}
     for name in (policy, reference):
         pooled[name] = _pool(cells, key_col, name, 0.1)
@@ -524,6 +545,19 @@ def paired_difference(episodes: pd.DataFrame, policy: str, reference: str, *,
 def diff_column(paired_with: str) -> str:
     """Summary column of the mean paired difference against ``paired_with``."""
     return f"diff_vs_{paired_with}_veh_h"
+
+
+_DIFF_COLUMN = re.compile(r"^diff_vs_(.+)_veh_h$")
+
+
+def paired_column(summary: pd.DataFrame) -> tuple[str, str] | None:
+    """``(column, paired policy)`` of a summary's paired difference (found by name, so also
+    after a CSV round trip), or ``None`` if it has none or only NaN values."""
+    for column in summary.columns:
+        match = _DIFF_COLUMN.match(str(column))
+        if match and summary[column].notna().any():
+            return str(column), match.group(1)
+    return None
 
 
 DIFF_VALUE_COLUMNS = ("diff_se_veh_h", "diff_ci_low_veh_h", "diff_ci_high_veh_h", "n_pairs")
@@ -614,7 +648,7 @@ def summarise_policies(episodes: pd.DataFrame, reference: str = "ue", share: flo
     for key, group in split_groups(frame, group_cols):
         label = _group_label(group_cols, key)
         _check_finite(group, label)
-        cells = _cells(group, pool_cols, label)
+        cells = _cells(group, pool_cols, label, reference)
         pooled = {str(name): _pool(cells, key_col, name, share)
                   for name in dict.fromkeys(group[key_col].tolist())}
         for name, data in pooled.items():

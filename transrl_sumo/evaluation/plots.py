@@ -19,7 +19,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from transrl_sumo.evaluation.metrics import SECONDS_PER_HOUR, split_groups
+from transrl_sumo.evaluation.metrics import SECONDS_PER_HOUR, paired_column, split_groups
 from transrl_sumo.io import atomic_path
 
 
@@ -205,3 +205,52 @@ def draw_policy_evolution(ax: Any, ratios: Mapping[str, npt.ArrayLike], interval
     ax.set_ylabel("Share of flow on first path")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize="small")
+
+
+def plot_paired_differences(summary: pd.DataFrame, path: Path | str, title: str,
+                            style: PlotStyle = DEFAULT_PLOT_STYLE) -> Path:
+    """Mean paired TTT difference (veh·h) to the summary's paired policy with its interval.
+
+    Args:
+        summary: output of ``summarise_policies`` with ``paired_with`` (also after a CSV
+            round trip); its columns before ``policy`` are the groups, one panel each.
+        path: PNG file to write.
+        title: figure title.
+        style: figure size and resolution.
+
+    Returns:
+        ``path``. One horizontal bar per policy (the paired policy itself left out): the dot
+        is the mean difference over common demand seeds, the bar its confidence interval (as
+        in the summary, e.g. 95 % paired t); left of 0 is better.
+    """
+    found = paired_column(summary)
+    if found is None:
+        raise ValueError("summary has no paired difference with values")
+    column, paired = found
+    group_cols = list(summary.columns[: list(summary.columns).index("policy")])
+    groups = split_groups(summary[summary["policy"] != paired], group_cols)
+    columns = min(len(groups), style.max_columns)
+    rows = math.ceil(len(groups) / columns)
+    width = style.width_in if columns == 1 else style.width_in * 0.6 * columns
+    figure = _new_figure(width, style.height_in * rows)
+    axes = figure.subplots(rows, columns, squeeze=False)
+    for index, (key, group) in enumerate(groups):
+        ax = axes[index // columns][index % columns]
+        shown = group[group[column].notna()]
+        y = np.arange(len(shown))[::-1]
+        mean = shown[column].to_numpy(dtype=float)
+        low = shown["diff_ci_low_veh_h"].to_numpy(dtype=float)
+        high = shown["diff_ci_high_veh_h"].to_numpy(dtype=float)
+        errors = np.nan_to_num(np.vstack([mean - low, high - mean]))
+        ax.errorbar(mean, y, xerr=errors, fmt="o", capsize=4)
+        ax.axvline(0.0, color="0.4", linewidth=1.0)
+        ax.set_yticks(y, [str(p) for p in shown["policy"]])
+        ax.set_xlabel(f"TTT − TTT({paired}) (veh·h)")
+        ax.grid(axis="x", alpha=0.3)
+        if group_cols:
+            ax.set_title(", ".join(
+                f"{col} = {value}" for col, value in zip(group_cols, key, strict=True)))
+    for index in range(len(groups), rows * columns):
+        axes[index // columns][index % columns].set_visible(False)
+    figure.suptitle(title)
+    return save_png(figure, path, style.dpi)

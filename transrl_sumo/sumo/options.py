@@ -63,7 +63,7 @@ class SumoOptions:
         try:
             tokens = tuple(shlex.split(args))
         except ValueError as exc:
-            raise UsageError(f"cannot parse --sumo-args {args!r}: {exc}") from None
+            raise UsageError(f"cannot parse the SUMO options {args!r}: {exc}") from None
         return cls(extra_args=tokens, **kwargs)  # type: ignore[arg-type]
 
     def output_files(self) -> list[tuple[str, str]]:
