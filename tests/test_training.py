@@ -235,6 +235,13 @@ def test_resume_with_another_configuration_is_refused_before_writing(
     assert _snapshot(finished_run) == before
 
 
+def test_resume_below_the_episodes_done_is_refused(finished_run: Path) -> None:
+    before = _snapshot(finished_run)
+    with pytest.raises(TransRLError, match=r"TrainConfig.episodes must be at least 6 to resume"):
+        train(str(TINY), _sac(episodes=4), finished_run, resume=True)
+    assert _snapshot(finished_run) == before
+
+
 def test_resume_cli_with_another_algo_is_one_line(finished_run: Path, capsys) -> None:
     before = _snapshot(finished_run)
     code = main(["train", str(TINY), "--algo", "ppo", "--episodes", "6", "--n-envs", "2",

@@ -11,6 +11,7 @@ from transrl_sumo.policies.assignment_policies import (
     solved_policy,
 )
 from transrl_sumo.policies.base import RoutingPolicy
+from transrl_sumo.policies.dp import DPPolicy
 from transrl_sumo.policies.fixed import ConstantPolicy, constant_policy, shortest_path_policy
 from transrl_sumo.scenario.model import Scenario
 
@@ -28,6 +29,8 @@ POLICY_SPECS = {
     "ue": "dynamic user equilibrium in SUMO, mean demand (no-control baseline)",
     "ue-ctm": "dynamic user equilibrium on the CTM, mean demand",
     "so-sumo": "system optimum in SUMO, mean demand (pre-DSO with a perfect model)",
+    "dp": "two-route only: DP optimum of a point-queue model under the demand distribution, "
+          "reading SUMO's true queue (reference)",
 }
 
 
@@ -48,11 +51,14 @@ def make_policy(spec: str, scenario: Scenario,
         return solved_policy(spec, scenario, context)
     if spec == "dso":
         return DSOPolicy(scenario, context)
+    if spec == "dp":
+        return DPPolicy(scenario)
     known = ", ".join(POLICY_SPECS)
     raise UnknownPolicyError(f"unknown policy {spec!r} (known: {known})")
 
 
-__all__ = ["POLICY_SPECS", "SOLVED_POLICIES", "AssignmentContext", "ConstantPolicy", "DSOPolicy",
+__all__ = ["POLICY_SPECS", "SOLVED_POLICIES", "AssignmentContext", "ConstantPolicy", "DPPolicy",
+           "DSOPolicy",
            "UnknownPolicyError",
            "OpenLoopPolicy", "solved_policy", "RoutingPolicy", "constant_policy", "make_policy",
            "shortest_path_policy"]

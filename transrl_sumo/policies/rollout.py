@@ -54,14 +54,21 @@ class EpisodeResult:
 
 def run_episode(env: RoutingEnv, policy: RoutingPolicy, seed: int, episode: int = 0,
                 mean_demand: bool = False) -> EpisodeResult:
-    """Run one episode of ``policy`` with episode seed ``seed``."""
+    """Run one episode of ``policy`` with episode seed ``seed``.
+
+    A reference policy that reads SUMO's true state (``dp``) defines ``observe_state(env)``;
+    it is called with the live env before every interval's ``ratios``.
+    """
     started = time.perf_counter()
     options = {"demand": "mean"} if mean_demand else None
     observation, info = env.reset(seed=seed, options=options)
     policy.reset(env.scenario, info)
+    observe_state = getattr(policy, "observe_state", None)
     done = False
     interval = 0
     while not done:
+        if observe_state is not None:
+            observe_state(env)
         action = env.action_map.to_action(policy.ratios(interval, observation))
         observation, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated

@@ -87,7 +87,14 @@ from transrl_sumo.rl.teacher import (
 )
 from transrl_sumo.rl.vec_env import make_vec_env
 from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
-from transrl_sumo.settings import MAX_EPISODES, MAX_WORKERS, seed_setting, setting, validate
+from transrl_sumo.settings import (
+    MAX_EPISODES,
+    MAX_WORKERS,
+    SettingError,
+    seed_setting,
+    setting,
+    validate,
+)
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
 
 log = logging.getLogger(__name__)
@@ -464,14 +471,14 @@ def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
         _remove_run_files(out_dir, store)
     else:
         (out_dir / FINISHED).unlink(missing_ok=True)
-    atomic_write_text(out_dir / CONFIG, json.dumps(record, indent=2))
     try:
         with _Interrupts() as interrupts:
+            atomic_write_text(out_dir / CONFIG, json.dumps(record, indent=2))
             if checkpoint is None or checkpoint.episodes < target:
                 teacher = (build_teacher(scenario_dir, config, out_dir)
                            if config.algo == "transrl" and checkpoint is None else None)
-                run = _Run(scenario_dir, config, choice, out_dir, store, target, progress,
-                           interrupts)
+                run = _Run(scenario_dir, config, choice, out_dir, store, target,
+                           scenario.timing.intervals, progress, interrupts)
                 checkpoint = run.learn(checkpoint, teacher)
             return _finish(scenario_dir, config, out_dir, checkpoint, record)
     except BaseException:
@@ -490,9 +497,10 @@ def _resumable_checkpoint(store: CheckpointStore, target: int,
                               f"{checkpoint.timesteps} timesteps for {checkpoint.episodes} "
                               f"episodes of {steps_per_episode} steps: not a round boundary")
     if checkpoint.episodes > target:
-        raise UsageError(f"--episodes: the run in {store.root.parent} already has "
-                         f"{checkpoint.episodes} episodes, more than the {target} asked for; "
-                         "--resume can only extend a run")
+        raise SettingError(TrainConfig, "episodes",
+                           f"must be at least {checkpoint.episodes} to resume the run in "
+                           f"{store.root.parent}, which has that many (a resume can only extend "
+                           f"a run), got {target}")
     return checkpoint
 
 
@@ -505,13 +513,10 @@ class _Run:
     choice: AlgorithmChoice
     out_dir: Path
     store: CheckpointStore
-    target: int
+    target: int  # episodes
+    steps_per_episode: int
     progress: Callable[[int], None] | None
     interrupts: _Interrupts
-    steps_per_episode: int = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.steps_per_episode = resolve_scenario(self.scenario_dir).timing.intervals
 
     def learn(self, checkpoint: Checkpoint | None, teacher: Any) -> Checkpoint:
         """Train up to the target from ``checkpoint`` (None: from the start); returns the final
