@@ -13,10 +13,11 @@ import pytest
 
 from tests.conftest import TINY
 from transrl_sumo.assignment import AssignmentSpec
-from transrl_sumo.cli import SimulateConfig, main
+from transrl_sumo.cli import main
 from transrl_sumo.errors import UsageError
 from transrl_sumo.evaluation.evaluate import EvaluationConfig
 from transrl_sumo.policies import AssignmentContext
+from transrl_sumo.policies.rollout import SimulateConfig
 from transrl_sumo.rl.teacher import TeacherConfig
 from transrl_sumo.rl.training import TrainConfig
 from transrl_sumo.settings import SEED_MAX, SettingError, settings_of

@@ -98,9 +98,11 @@ def test_every_cli_default_is_its_dataclass_default(tmp_path) -> None:
     import argparse
 
     from transrl_sumo.assignment import AssignmentSpec
-    from transrl_sumo.cli import SimulateConfig, build_parser, config, given
+    from transrl_sumo.cli import build_parser
+    from transrl_sumo.cli_options import config, given
     from transrl_sumo.evaluation.evaluate import EvaluationConfig
     from transrl_sumo.policies import AssignmentContext
+    from transrl_sumo.policies.rollout import SimulateConfig
     from transrl_sumo.rl.training import TrainConfig
     from transrl_sumo.settings import settings_of
     from transrl_sumo.sumo.env import EnvConfig

@@ -26,7 +26,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("rl",),
     ("evaluation",),
     ("reproduce",),
-    ("cli",),
+    ("cli", "cli_options"),
 )
 RANK = {name: rank for rank, names in enumerate(LAYERS) for name in names}
 

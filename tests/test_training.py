@@ -315,5 +315,8 @@ def test_train_cli_prints_summary(tmp_path: Path, capsys) -> None:
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["label"] == "ppo" and summary["episodes"] >= 2
-    assert 0 <= summary["share_worse_than_ue"] <= 1
-    assert len(pd.read_csv(tmp_path / "episodes.csv")) == summary["episodes"]
+    rows = pd.read_csv(tmp_path / "episodes.csv")
+    assert len(rows) == summary["episodes"]
+    # the share printed is the share of rows whose TTT exceeds UE's on the same seed
+    assert summary["share_worse_than_ue"] == pytest.approx((rows["ttt"] > rows["ue_ttt"]).mean())
+    assert summary["mean_ttt_last_10"] == pytest.approx(rows["ttt"].tail(10).mean())

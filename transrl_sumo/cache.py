@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from transrl_sumo.errors import UsageError
-from transrl_sumo.io import atomic_path, atomic_write_text
+from transrl_sumo.io import atomic_path, atomic_write_text, writable_directory
 
 try:
     import fcntl
@@ -75,22 +75,10 @@ def cache_root() -> Path:
     """
     configured = os.environ.get(CACHE_ENV)
     if configured:
-        return _usable_directory(Path(configured), f"{CACHE_ENV}={configured}")
+        return writable_directory(Path(configured), f"{CACHE_ENV}={configured}")
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     path = Path(base) / "transrl_sumo"
-    return _usable_directory(path, f"cache directory {path} (set {CACHE_ENV} to use another)")
-
-
-def _usable_directory(path: Path, label: str) -> Path:
-    for parent in (path, *path.parents):
-        if parent.exists() and not parent.is_dir():
-            what = "is a file" if parent == path else f"lies under the file {parent}"
-            raise UsageError(f"{label}: {what}, not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"{label}: cannot create it ({exc.strerror or exc})") from None
-    return path
+    return writable_directory(path, f"cache directory {path} (set {CACHE_ENV} to use another)")
 
 
 def cache_key(kind: str, payload: Mapping[str, Any]) -> str:

@@ -66,15 +66,24 @@ def check_output_dir(path: Path | str, option: str = "out") -> Path:
     if it is a file, lies under a file, or cannot be written.
     """
     path = Path(path)
+    return writable_directory(path, f"{option} {path}")
+
+
+def writable_directory(path: Path, label: str) -> Path:
+    """Create ``path`` if needed and check that a file can be written in it.
+
+    Raises:
+        UsageError: ``"<label>: is a file ..."``, ``"... lies under the file ..."`` or
+            ``"... cannot write there (...)"``.
+    """
     for parent in (path, *path.parents):
         if parent.exists() and not parent.is_dir():
             what = "is a file" if parent == path else f"lies under the file {parent}"
-            raise UsageError(f"{option} {path}: {what}, not a directory")
+            raise UsageError(f"{label}: {what}, not a directory")
     try:
         path.mkdir(parents=True, exist_ok=True)
         probe = tempfile.NamedTemporaryFile(dir=path, prefix=".write-check.", delete=True)
         probe.close()
     except OSError as exc:
-        raise UsageError(f"{option} {path}: cannot write there ({exc.strerror or exc})") \
-            from None
+        raise UsageError(f"{label}: cannot write there ({exc.strerror or exc})") from None
     return path

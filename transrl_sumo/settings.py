@@ -169,6 +169,18 @@ def seed_setting(default: int = 0, *, help: str, **kwargs: Any) -> Any:
     return setting(default, help=help, low=0, high=SEED_MAX, integer=True, **kwargs)
 
 
+def check_seed_span(owner: type, seed: int, episodes: int) -> None:
+    """Episodes run with seeds ``seed .. seed + episodes - 1``: all must be valid seeds.
+
+    Raises:
+        SettingError: on ``owner.episodes``, naming the largest count allowed.
+    """
+    if seed + episodes - 1 > SEED_MAX:
+        raise SettingError(owner, "episodes",
+                           f"must be <= {SEED_MAX - seed + 1} with seed {seed} (episode seeds "
+                           f"run to seed + episodes - 1 <= {SEED_MAX}), got {episodes}")
+
+
 def setting_of(field: dataclasses.Field) -> Setting | None:
     """The :class:`Setting` of a field declared with :func:`setting`, else None."""
     return field.metadata.get(_KEY)

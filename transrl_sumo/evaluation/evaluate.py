@@ -36,8 +36,8 @@ from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
 from transrl_sumo.settings import (
     MAX_EPISODES,
     MAX_WORKERS,
-    SEED_MAX,
     SettingError,
+    check_seed_span,
     distinct_names,
     seed_setting,
     setting,
@@ -85,11 +85,7 @@ class EvaluationConfig:
 
     def __post_init__(self) -> None:
         validate(self)
-        if self.seed + self.episodes - 1 > SEED_MAX:
-            raise SettingError(EvaluationConfig, "episodes",
-                               f"must be <= {SEED_MAX - self.seed + 1} with seed {self.seed} "
-                               f"(episode seeds run to seed + episodes - 1 <= {SEED_MAX}), "
-                               f"got {self.episodes}")
+        check_seed_span(EvaluationConfig, self.seed, self.episodes)
 
 
 def check_inputs(network: str | Path, config: EvaluationConfig, out_dir: Path | str) -> Path:

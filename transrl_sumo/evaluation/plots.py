@@ -86,13 +86,9 @@ def plot_ttt_distribution(episodes: pd.DataFrame, path: Path | str, title: str,
         raise ValueError("episodes is empty")
     groups = split_groups(episodes, group_cols)
 
-    columns = min(len(groups), style.max_columns)
-    rows = math.ceil(len(groups) / columns)
-    width = style.width_in if columns == 1 else style.width_in * 0.6 * columns
-    figure = _new_figure(width, style.height_in * rows)
-    axes = figure.subplots(rows, columns, squeeze=False)
+    figure, axes = _panel_grid(len(groups), style)
     for index, (key, group) in enumerate(groups):
-        ax = axes[index // columns][index % columns]
+        ax = axes[index]
         policies = _ordered_unique(group["policy"])
         data = [
             group.loc[group["policy"] == policy, "ttt"].to_numpy(dtype=float) / SECONDS_PER_HOUR
@@ -107,8 +103,6 @@ def plot_ttt_distribution(episodes: pd.DataFrame, path: Path | str, title: str,
         if group_cols:
             ax.set_title(", ".join(
                 f"{col} = {value}" for col, value in zip(group_cols, key, strict=True)))
-    for index in range(len(groups), rows * columns):
-        axes[index // columns][index % columns].set_visible(False)
     figure.suptitle(title)
     return save_png(figure, path, style.dpi)
 
@@ -159,6 +153,19 @@ def plot_training_curves(curves: Mapping[str, pd.DataFrame], path: Path | str, t
     axes[0].legend(loc="best", fontsize="small")
     figure.suptitle(title)
     return save_png(figure, path, style.dpi)
+
+
+def _panel_grid(panels: int, style: PlotStyle) -> tuple[Figure, list[Any]]:
+    """A figure with ``panels`` axes, at most ``style.max_columns`` per row, in reading order
+    (the unused cells of the last row are hidden)."""
+    columns = min(panels, style.max_columns)
+    rows = math.ceil(panels / columns)
+    width = style.width_in if columns == 1 else style.width_in * 0.6 * columns
+    figure = _new_figure(width, style.height_in * rows)
+    axes = list(figure.subplots(rows, columns, squeeze=False).ravel())
+    for unused in axes[panels:]:
+        unused.set_visible(False)
+    return figure, axes[:panels]
 
 
 def plot_policy_evolution(ratios: Mapping[str, npt.ArrayLike], path: Path | str, title: str,
@@ -229,13 +236,9 @@ def plot_paired_differences(summary: pd.DataFrame, path: Path | str, title: str,
     column, paired = found
     group_cols = list(summary.columns[: list(summary.columns).index("policy")])
     groups = split_groups(summary[summary["policy"] != paired], group_cols)
-    columns = min(len(groups), style.max_columns)
-    rows = math.ceil(len(groups) / columns)
-    width = style.width_in if columns == 1 else style.width_in * 0.6 * columns
-    figure = _new_figure(width, style.height_in * rows)
-    axes = figure.subplots(rows, columns, squeeze=False)
+    figure, axes = _panel_grid(len(groups), style)
     for index, (key, group) in enumerate(groups):
-        ax = axes[index // columns][index % columns]
+        ax = axes[index]
         shown = group[group[column].notna()]
         y = np.arange(len(shown))[::-1]
         mean = shown[column].to_numpy(dtype=float)
@@ -250,7 +253,5 @@ def plot_paired_differences(summary: pd.DataFrame, path: Path | str, title: str,
         if group_cols:
             ax.set_title(", ".join(
                 f"{col} = {value}" for col, value in zip(group_cols, key, strict=True)))
-    for index in range(len(groups), rows * columns):
-        axes[index // columns][index % columns].set_visible(False)
     figure.suptitle(title)
     return save_png(figure, path, style.dpi)

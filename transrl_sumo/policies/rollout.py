@@ -9,7 +9,28 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from transrl_sumo.policies.base import RoutingPolicy
+from transrl_sumo.settings import MAX_EPISODES, check_seed_span, seed_setting, setting, validate
 from transrl_sumo.sumo.env import RoutingEnv
+
+
+@dataclass(frozen=True)
+class SimulateConfig:
+    """Episodes of one policy (``transrl-sumo simulate``; the environment is
+    :class:`~transrl_sumo.sumo.env.EnvConfig`)."""
+
+    policy: str = setting("shortest", help="the policy: shortest, constant:R1,R2,..., pre-dso, "
+                          "dso, ue, ue-ctm, so-sumo or PATH/model.zip", metavar="P")
+    episodes: int = setting(1, help="episodes to run", low=1, high=MAX_EPISODES)
+    seed: int = seed_setting(0, help="seed of the first episode (then seed + 1, ...)")
+
+    def __post_init__(self) -> None:
+        validate(self)
+        check_seed_span(SimulateConfig, self.seed, self.episodes)
+
+    @property
+    def seeds(self) -> list[int]:
+        """The episode seeds ``seed, seed + 1, ...``."""
+        return [self.seed + i for i in range(self.episodes)]
 
 
 @dataclass(frozen=True)

@@ -149,6 +149,22 @@ def _check_range(reader: _Reader, key: str, value: float, low: float, high: floa
         reader.fail(f"{key} must be in [{low:g}, {high:g}]{unit}{what}, got {value:g}")
 
 
+def read_scenario_toml(file: Path) -> dict:
+    """The parsed ``scenario.toml`` (no validation of its content).
+
+    Raises:
+        ScenarioError: if the file cannot be read, is not UTF-8 or not valid TOML.
+    """
+    try:
+        return tomllib.loads(file.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(file, f"invalid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(file, "not UTF-8 text") from None
+    except OSError as exc:
+        raise ScenarioError(file, f"cannot read it ({exc.strerror or exc})") from None
+
+
 def load_scenario(directory: Path | str) -> Scenario:
     """Load the scenario in ``directory`` (building its network on first use).
 
@@ -161,13 +177,7 @@ def load_scenario(directory: Path | str) -> Scenario:
         raise ScenarioError(directory, "not a scenario directory (no such directory)")
     if not file.is_file():
         raise ScenarioError(file, "missing scenario.toml")
-    try:
-        data = tomllib.loads(file.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(file, f"invalid TOML: {exc}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(file, "not UTF-8 text") from None
-
+    data = read_scenario_toml(file)
     top = _Reader(file, data, "", _TOP_KEYS)
     timing = _read_timing(_Reader(file, top.raw("timing"), "timing", _TIMING_KEYS))
     reward = _Reader(file, top.raw("reward", {}), "reward", _REWARD_KEYS)

@@ -11,12 +11,11 @@ from __future__ import annotations
 
 import logging
 import os
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from transrl_sumo.errors import ScenarioError, UsageError
-from transrl_sumo.scenario.load import SCENARIO_FILE, load_scenario
+from transrl_sumo.scenario.load import SCENARIO_FILE, load_scenario, read_scenario_toml
 from transrl_sumo.scenario.model import Scenario
 
 log = logging.getLogger(__name__)
@@ -54,14 +53,7 @@ def _describe(directory: Path) -> BundledNetwork:
         ScenarioError: if its scenario.toml is not readable TOML.
     """
     file = directory / SCENARIO_FILE
-    try:
-        data = tomllib.loads(file.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(file, f"invalid TOML: {exc}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(file, "not UTF-8 text") from None
-    except OSError as exc:
-        raise ScenarioError(file, f"cannot read it ({exc.strerror or exc})") from None
+    data = read_scenario_toml(file)
     return BundledNetwork(name=directory.name, description=str(data.get("description", "")),
                           directory=directory)
 
