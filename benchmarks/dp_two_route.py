@@ -19,7 +19,7 @@ or ``e_r2a`` (route 2) and arrival recorded. From them:
   vehicles reach the drop, to the onset or the end of the demand), onset = the last second the
   vertical queue was <= 2 veh before it first exceeded 25 veh;
 * ``discharge``: vehicles entering ``e_r1b`` per hour while the vertical queue exceeds 30 veh
-  (everyone on route 1, 2700 veh/h for 6 intervals), from 120 s after it first does;
+  (everyone on route 1, 2700 veh/h for 6 intervals, seeds 0-2), from 120 s after it first does;
 * ``route2_capacity``: the same for ``e_r2a`` with everyone on route 2 at 3000 veh/h;
 * ``queue_tolerance``: the largest vertical queue (veh) read at an interval end of a run without
   breakdown (measurement noise from drivers' individual speeds).
@@ -32,7 +32,7 @@ seeds start at 1000).
 assignment settings) at the given beta; mean TTT, its standard error, and the DP's own expected
 TTT. Prints one JSON object.
 
-    python benchmarks/dp_two_route.py measure [--seeds 5]
+    python benchmarks/dp_two_route.py measure [--seeds 8]
     python benchmarks/dp_two_route.py evaluate [--beta 0.1] [--seeds 1000 1001 1002 1003 1004]
 """
 
@@ -213,7 +213,10 @@ def evaluate(beta: float, seeds: list[int]) -> dict:
         for spec in ("dp", "pre-dso", "dso", "ue"):
             started = time.perf_counter()
             policy = make_policy(spec, scenario)
-            results = [run_episode(env, policy, seed, episode=i) for i, seed in enumerate(seeds)]
+            results, queues = [], []
+            for i, seed in enumerate(seeds):
+                results.append(run_episode(env, policy, seed, episode=i))
+                queues.append([round(x, 1) for x in getattr(policy, "queues", [])])
             ttt = np.array([r.ttt for r in results]) / 3600.0
             row = {"mean_veh_h": float(ttt.mean()),
                    "se_veh_h": float(ttt.std(ddof=1) / np.sqrt(len(ttt))) if len(ttt) > 1 else 0.0,
@@ -224,7 +227,7 @@ def evaluate(beta: float, seeds: list[int]) -> dict:
                    "wall_seconds": time.perf_counter() - started}
             if isinstance(policy, DPPolicy):
                 row["model_expected_veh_h"] = policy.solution(beta).expected_cost / 3600.0
-                row["queues_read_veh"] = [[round(x, 1) for x in q] for q in policy.queue_log]
+                row["queues_read_veh"] = queues
             out["policies"][spec] = row
     finally:
         env.close()
@@ -235,7 +238,7 @@ def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
     m = commands.add_parser("measure", help="measure the point-queue parameters")
-    m.add_argument("--seeds", type=int, default=5, help="SUMO seeds 0..S-1 per run")
+    m.add_argument("--seeds", type=int, default=8, help="SUMO seeds 0..S-1 per run")
     e = commands.add_parser("evaluate", help="dp vs pre-dso, dso, ue")
     e.add_argument("--beta", type=float, default=0.1)
     e.add_argument("--seeds", type=int, nargs="+", default=[1000, 1001, 1002, 1003, 1004])

@@ -110,13 +110,14 @@ def mismatch_seed_setting(help: str = "seed of the CTM mismatch") -> Any:
 
 
 def dt_setting() -> Any:
-    """The CTM time step field, s: 5 s by default, in [0.1, 60] (cells are v*dt long)."""
-    return setting(5.0, help="CTM time step, s", low=0.1, high=60.0)
+    """The CTM time step field, s: :class:`CTMConfig`'s default, in [0.1, 60] (cells are v*dt
+    long)."""
+    return setting(CTMConfig.dt, help="CTM time step, s", low=0.1, high=60.0)
 
 
 def ctm_iterations_setting(help: str = "MSA iterations on the CTM at most") -> Any:
-    """MSA iterations on the CTM: 100 by default, in [1, MAX_CTM_ITERATIONS]."""
-    return setting(100, help=help, low=1, high=MAX_CTM_ITERATIONS)
+    """MSA iterations on the CTM: :class:`SolverConfig`'s default, in [1, MAX_CTM_ITERATIONS]."""
+    return setting(SolverConfig.max_iterations, help=help, low=1, high=MAX_CTM_ITERATIONS)
 
 
 def sumo_iterations_setting(

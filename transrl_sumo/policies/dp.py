@@ -6,7 +6,8 @@ uncertainty): the controlled OD's vehicles split between route 1 (fast, with the
 bottleneck queue, optimally in expectation over the Gaussian demand. Like ``dso`` it is a
 reference, not a deployable policy: **it reads the true queue from SUMO** at every interval
 (:meth:`DPPolicy.observe_state`, called by :func:`~transrl_sumo.policies.rollout.run_episode`).
-It does not know the demand still to come, only its distribution (mean profile and beta).
+It does not know the demand still to come (the interval's own included: the share is chosen
+before it is drawn), only its distribution (mean profile and the env's beta).
 
 Point-queue abstraction (interval k of T s, route-1 share u, demand rate q veh/h, n = q T/3600
 vehicles departing uniformly over the interval, route-1 flow lambda = u q):
@@ -74,7 +75,8 @@ def _table_problem(value: Any) -> str | None:
 @dataclass(frozen=True)
 class PointQueueParams:
     """Point-queue parameters of two-route, measured in SUMO 1.28 on 2026-12-14 with
-    ``python benchmarks/dp_two_route.py measure --seeds 5`` (SUMO seeds 0-4).
+    ``python benchmarks/dp_two_route.py measure --seeds 8`` (SUMO seeds 0-7; 8 runs per flow,
+    no breakdown in 40 runs at <= 1900 veh/h, 6 of 8 at 2000, all 8 at >= 2100).
 
     Attributes:
         route1_time: route-1 trip time without queue at zero flow, s (scheduled departure to
@@ -86,23 +88,26 @@ class PointQueueParams:
         route2_capacity: most route 2 takes in (the single-lane turn), veh/h.
         breakdown_flows: route-1 flows of the breakdown table, veh/h (increasing).
         breakdown_probability: probability that the lane drop breaks down within 300 s that
-            start without a queue, at each of ``breakdown_flows``.
+            start without a queue, at each of ``breakdown_flows`` (measured at a route-1
+            share of 0.85 under constant demand).
         queue_tolerance: a queue read from SUMO up to this is taken as 0, veh.
     """
 
-    route1_time: float = setting(86.0, help="route-1 trip time at zero flow, s", low=0.0)
+    # measured: python benchmarks/dp_two_route.py measure --seeds 8 (2026-12-14, SUMO 1.28)
+    route1_time: float = setting(80.67, help="route-1 trip time at zero flow, s", low=0.0)
     route1_time_slope: float = setting(
-        0.004, help="route-1 trip time per veh/h of route-1 flow, s", low=0.0)
-    route2_time: float = setting(180.0, help="route-2 trip time, s", low=0.0)
-    upstream_time: float = setting(43.5, help="free-flow time to the lane drop, s", low=0.0)
+        0.00739, help="route-1 trip time per veh/h of route-1 flow, s", low=0.0)
+    route2_time: float = setting(179.5, help="route-2 trip time, s", low=0.0)
+    upstream_time: float = setting(43.3, help="free-flow time to the lane drop, s", low=0.0)
     discharge: float = setting(1750.0, help="queue discharge, veh/h", low=0.0, low_open=True)
-    route2_capacity: float = setting(1555.0, help="route-2 capacity, veh/h", low=0.0,
+    route2_capacity: float = setting(1562.0, help="route-2 capacity, veh/h", low=0.0,
                                      low_open=True)
     breakdown_flows: tuple[float, ...] = setting(
-        (1900.0, 2000.0, 2100.0, 2200.0, 2300.0), help="flows of the breakdown table, veh/h",
-        check=_table_problem)
+        (1795.0, 1897.0, 1999.0, 2101.0, 2203.0, 2295.0, 2397.0),
+        help="flows of the breakdown table, veh/h", check=_table_problem)
     breakdown_probability: tuple[float, ...] = setting(
-        (0.0, 0.2, 0.3, 0.6, 0.8), help="breakdown probability per 300 s", check=_table_problem)
+        (0.0, 0.0, 0.126, 0.217, 0.722, 0.911, 1.0),
+        help="breakdown probability per 300 s", check=_table_problem)
     queue_tolerance: float = setting(5.0, help="queue read as 0 up to this, veh", low=0.0)
 
     def __post_init__(self) -> None:
@@ -131,6 +136,10 @@ class PointQueueParams:
 class DPConfig:
     """Discretisation of the DP and the model it solves.
 
+    Defaults chosen on the model alone (no SUMO run): against a grid of 1.25 veh and 61
+    demand points the expected TTT moves by 0.01 veh·h and no share by more than one step;
+    fewer than ~21 demand points let the kinks of the breakdown table move the peak share.
+
     Attributes:
         queue_step: spacing of the queue grid, veh.
         queue_max: top of the queue grid, veh (values above it are extrapolated linearly).
@@ -143,11 +152,11 @@ class DPConfig:
     """
 
     queue_step: float = setting(2.5, help="queue grid spacing, veh", low=0.0, low_open=True)
-    queue_max: float = setting(1000.0, help="top of the queue grid, veh", low=0.0,
+    queue_max: float = setting(500.0, help="top of the queue grid, veh", low=0.0,
                                low_open=True)
     share_step: float = setting(0.025, help="route-1 share grid spacing", low=0.0, high=1.0,
                                 low_open=True)
-    demand_nodes: int = setting(15, help="Gauss-Hermite points for the demand", low=1, high=100)
+    demand_nodes: int = setting(41, help="Gauss-Hermite points for the demand", low=1, high=100)
     route2_margin: float = setting(1.0, help="demand SDs route 2 must absorb", low=0.0)
     bottleneck: str = "e_r1b"
     params: PointQueueParams = field(default_factory=PointQueueParams)

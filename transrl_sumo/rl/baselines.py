@@ -13,7 +13,7 @@ from typing import Any
 
 from stable_baselines3 import PPO, SAC
 
-from transrl_sumo.rl.transrl import GaussianTeacher, TransRL
+from transrl_sumo.rl.transrl import DEFAULT_ALPHA, GaussianTeacher, TransRL
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,8 @@ class AlgorithmChoice:
     """Which learner and its specific settings."""
 
     algo: str  # "transrl" | "sac" | "ppo"
-    alpha: float | str = 0.1  # TransRL KL temperature ("auto" allowed); SAC: "auto" entropy
+    #: TransRL KL temperature ("auto" allowed); SAC always tunes its entropy ("auto")
+    alpha: float | str = DEFAULT_ALPHA
     off_policy: OffPolicyHyperparameters = field(default_factory=OffPolicyHyperparameters)
     ppo: PPOHyperparameters = field(default_factory=PPOHyperparameters)
 

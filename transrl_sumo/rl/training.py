@@ -85,6 +85,7 @@ from transrl_sumo.rl.teacher import (
     save_teacher,
     sigma_setting,
 )
+from transrl_sumo.rl.transrl import DEFAULT_ALPHA
 from transrl_sumo.rl.vec_env import make_vec_env
 from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
 from transrl_sumo.settings import (
@@ -169,9 +170,9 @@ class TrainConfig:
     episodes: int = setting(50, help="training episodes (all workers together)", low=1,
                             high=MAX_EPISODES)
     sigma: float = sigma_setting()
-    alpha: float | str = setting(0.1, help="TransRL KL temperature, or 'auto' (dual descent on "
-                                 "a KL target)", low=0.0, high=MAX_ALPHA, special=("auto",),
-                                 parse=parse_alpha, metavar="A|auto",
+    alpha: float | str = setting(DEFAULT_ALPHA, help="TransRL KL temperature, or 'auto' (dual "
+                                 "descent on a KL target)", low=0.0, high=MAX_ALPHA,
+                                 special=("auto",), parse=parse_alpha, metavar="A|auto",
                                  why="rewards are of order 1 per step")
     beta: float = beta_setting("demand variation during training")
     seed: int = seed_setting(0, help="episode k has seed seed + k; also seeds the learner "

@@ -25,6 +25,9 @@ from torch.nn import functional as F
 
 from transrl_sumo.rl.transrl.policies import FlatTeacher, GaussianTeacher, MlpPolicy
 
+#: The KL temperature unless told otherwise (the one default of alpha in the package).
+DEFAULT_ALPHA = 0.1
+
 
 class TransRL(SAC):
     """SAC with ``-alpha KL(pi || pi_TC)`` in place of the entropy bonus.
@@ -42,7 +45,7 @@ class TransRL(SAC):
     policy_aliases = {"MlpPolicy": MlpPolicy}
 
     def __init__(self, policy: Any, env: Any, teacher: GaussianTeacher | None = None,
-                 alpha: float | str = 0.1, target_kl: float | None = None,
+                 alpha: float | str = DEFAULT_ALPHA, target_kl: float | None = None,
                  **kwargs: Any) -> None:
         self._teacher_init = teacher
         self.teacher_config = None if teacher is None else {
