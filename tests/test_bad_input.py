@@ -20,6 +20,7 @@ from transrl_sumo.policies import AssignmentContext
 from transrl_sumo.policies.rollout import SimulateConfig
 from transrl_sumo.rl.teacher import TeacherConfig
 from transrl_sumo.rl.training import TrainConfig
+from transrl_sumo.rl.warm_start import WarmStartConfig
 from transrl_sumo.settings import SEED_MAX, SettingError, settings_of
 from transrl_sumo.sumo.env import EnvConfig
 
@@ -165,7 +166,7 @@ def test_unwritable_out_is_refused_before_work(tmp_path: Path, capsys) -> None:
 # -- library errors name fields ---------------------------------------------------------------
 
 CONFIGS = [EnvConfig, AssignmentSpec, AssignmentContext, EvaluationConfig, TrainConfig,
-           TeacherConfig, SimulateConfig]
+           TeacherConfig, WarmStartConfig, SimulateConfig]
 REQUIRED = {EvaluationConfig: {"policies": ("ue",)}}
 
 

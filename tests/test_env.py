@@ -150,23 +150,20 @@ def test_observation_flows_and_speeds(tiny_env) -> None:
     tiny_env.close()
 
 
-def test_rewards_arrivals_baseline_and_neg_ttt(make_scenario) -> None:
+def test_reward_baseline_is_stationary(make_scenario) -> None:
+    """Repeating an episode repeats its rewards (nothing drifts between episodes); with Fbar =
+    its own F at every interval end each reward is 0 (more in tests/test_reward.py)."""
     scenario = load_scenario(make_scenario())
     env = RoutingEnv(scenario, EnvConfig(beta=0.0))
     infos, rewards = _run(env, 0.5, seed=3)
-    arrivals = infos[-1]["arrivals_per_interval"]
-    np.testing.assert_allclose(rewards, arrivals / scenario.reward_scale)  # Fbar = 0 at first
-    assert arrivals.sum() == infos[-1]["vehicles"]
-    _, rewards2 = _run(env, 0.5, seed=3)  # identical episode: F_t == Fbar_t
-    np.testing.assert_allclose(rewards2, 0.0, atol=1e-12)
-    state = env.reward_baseline.state_dict()
-    assert state["episodes"] == 2
+    _, again = _run(env, 0.5, seed=3)
     env.close()
-    neg = RoutingEnv(scenario, EnvConfig(beta=0.0, reward="neg-ttt"))
-    infos, rewards = _run(neg, 0.5, seed=3)
-    neg.reward_baseline.load_state_dict(state)
-    neg.close()
-    assert sum(rewards) == pytest.approx(-infos[-1]["ttt"] / (scenario.reward_scale * 60))
+    assert again == rewards and rewards[0] > 0  # Fbar = 0: F_0 / N
+    finished = infos[-1]["finished_per_interval_end"]
+    own = RoutingEnv(scenario, EnvConfig(beta=0.0, reward_baseline=tuple(map(float, finished))))
+    _, zero = _run(own, 0.5, seed=3)
+    own.close()
+    np.testing.assert_allclose(zero, 0.0, atol=1e-12)
 
 
 def test_invalid_actions(tiny_env) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -40,28 +41,61 @@ def test_evaluate_rejects_unknown_policy(tmp_path: Path, capsys) -> None:
     assert not (tmp_path / "episodes.csv").exists()
 
 
+#: t_{0.975, 1}: the paired 95 % interval of 2 episodes is mean +- 12.706 SD / sqrt(2)
+T_975_1 = 12.706204736174698
+
+
 def test_reproduce_smoke_budget(tmp_path: Path) -> None:
+    from transrl_sumo.reproduce import BEFORE_RL, DP_LABEL
+
     report = reproduce("two-route", "smoke", tmp_path)
     text = report.read_text()
-    for policy in ("ue", "pre-dso", "dso", "transrl(sigma=0.1)", "sac", "ppo"):
-        assert f"| {policy} |" in text
-    for name in ("summary.csv", "summary.md", "episodes.csv", "training.csv", "ttt.png",
-                 "training.png", "policy_evolution.png"):
+    learners = ["transrl(sigma=0.1)", "sac", "ppo"]  # the fallback run: in the tiny study
+    references = ["ue", "pre-dso", "dso", DP_LABEL, "transrl(sigma=0.1)" + BEFORE_RL]
+    for policy in references + learners:  # one training seed: no pooled units
+        assert f"| {policy} |" in text, policy
+    for policy in learners:
+        assert f"| {policy} #0 |" in text, policy  # the table per training seed
+    assert "paired Student-t interval" in text  # the method line
+    for name in ("summary.csv", "summary.md", "summary_seeds.csv", "episodes.csv",
+                 "training.csv", "ttt.png", "paired_differences.png", "training.png",
+                 "policy_evolution.png"):
         assert (tmp_path / name).stat().st_size > 0, name
     episodes = pd.read_csv(tmp_path / "episodes.csv")
     assert episodes.groupby("policy")["seed"].apply(sorted).map(tuple).nunique() == 1
+    assert sorted(episodes["seed"].unique()) == [1000, 1001]  # the evaluation seeds
+    ttt = episodes.pivot(index="seed", columns="family", values="ttt") / 3600
     summary = pd.read_csv(tmp_path / "summary.csv").set_index("policy")
-    # 2 evaluation episodes: CVaR10% = mean of the ceil(0.1 * 2) = 1 worst = the maximum
-    worst = episodes.groupby("policy")["ttt"].max() / 3600
     for policy in summary.index:
-        assert summary.loc[policy, "cvar_veh_h"] == pytest.approx(worst[policy])
-        assert summary.loc[policy, "cttrar_veh_h"] == pytest.approx(worst["ue"] - worst[policy])
+        # 2 evaluation episodes: CVaR10% = mean of the ceil(0.1 * 2) = 1 worst = the maximum
+        assert summary.loc[policy, "mean_ttt_veh_h"] == pytest.approx(ttt[policy].mean())
+        assert summary.loc[policy, "cvar_veh_h"] == pytest.approx(ttt[policy].max())
+        assert summary.loc[policy, "cttrar_veh_h"] == pytest.approx(
+            ttt["ue"].max() - ttt[policy].max())
+        diff = ttt[policy] - ttt["pre-dso"]  # paired by demand seed
+        half = T_975_1 * diff.std(ddof=1) / 2 ** 0.5
+        assert summary.loc[policy, "diff_vs_pre-dso_veh_h"] == pytest.approx(diff.mean())
+        assert summary.loc[policy, "diff_ci_low_veh_h"] == pytest.approx(diff.mean() - half)
+        assert summary.loc[policy, "diff_ci_high_veh_h"] == pytest.approx(diff.mean() + half)
     training = pd.read_csv(tmp_path / "training.csv").set_index("run")
-    assert set(training.index) == {"transrl(sigma=0.1)", "sac", "ppo"}
-    for run in training.index:  # share of training episodes with TTT above UE's on that seed
-        rows = pd.read_csv(tmp_path / "beta-0.1" / run / "episodes.csv")
-        share = (rows["ttt"] > rows["ue_ttt"]).mean()
-        assert training.loc[run, "share_worse_than_ue"] == pytest.approx(share)
+    assert sorted(training.index) == sorted(learners)
+    for run in learners:
+        rows = pd.read_csv(tmp_path / "beta-0.1" / run / "seed-0" / "episodes.csv")
+        # share of training episodes with TTT above UE's on that seed; of steps overridden
+        assert training.loc[run, "share_worse_than_ue"] == pytest.approx(
+            (rows["ttt"] > rows["ue_ttt"]).mean())
+        assert training.loc[run, "share_overridden_steps"] == pytest.approx(
+            rows["overridden_steps"].sum() / (len(rows) * 12))
+        assert training.loc[run, "episodes"] == len(rows)
+    # SUMO episodes beside the training ones: the smoke teacher imitates in 1 + 1 episodes
+    # and the warm start adds 2 noisy teacher rollouts (TransRL only)
+    run = "transrl(sigma=0.1)"
+    assert training.loc[run, "imitation_episodes"] == 2
+    assert training.loc[run, "teacher_rollouts"] == 2
+    assert training.loc[run, "sumo_episodes"] == training.loc[run, "episodes"] + 4
+    for run in ("sac", "ppo"):
+        assert training.loc[run, "imitation_episodes"] == 0
+        assert training.loc[run, "sumo_episodes"] == training.loc[run, "episodes"]
 
 
 def test_evaluate_rerun_simulates_only_missing_episodes(tmp_path: Path) -> None:
@@ -91,31 +125,104 @@ def test_evaluate_rerun_simulates_only_missing_episodes(tmp_path: Path) -> None:
     assert len(log.read_text().splitlines()) == 8
 
 
+def report_text(out: Path) -> str:
+    return (out / "report.md").read_text()
+
+
 def test_reproduce_rerun_skips_finished_runs_and_episodes(tmp_path: Path, monkeypatch) -> None:
+    """Two training seeds and two mismatch draws on the tiny network: the TransRL runs of a
+    draw get its CTM; SAC, PPO and UE are shared by the draws; tables per draw and pooled;
+    an interrupted study re-runs only what is missing and gives the same tables."""
     from transrl_sumo import reproduce as study
     from transrl_sumo.rl.teacher import TeacherConfig
+    from transrl_sumo.rl.warm_start import WarmStartConfig
 
     network = str(TINY)
-    monkeypatch.setitem(study.MISMATCH, network, None)
+    monkeypatch.setitem(study.MISMATCH, network, (0.1, 0.2))
     monkeypatch.setitem(study.BUDGETS, "tiny", study.Budget(
-        "tiny", {network: 2}, 2, (0.1,), {network: (0.1,)}, 10, 2,
-        TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=100), n_envs=1))
+        "tiny", {network: 2}, {network: 2}, (0.1,), {network: (0.1,)}, 10, 2,
+        TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=100),
+        WarmStartConfig(teacher_rollouts=1, bc_iterations=20, critic_steps=10), n_envs=1,
+        train_seeds=(0, 1), mismatch_seeds=(0, 1)))
     reproduce(network, "tiny", tmp_path, workers=1)
     beta_dir = tmp_path / "beta-0.1"
-    runs = ["transrl(sigma=0.1)", "sac", "ppo"]
+    fallback = f"transrl(sigma=0.1,fallback={study.FALLBACK_DISTANCE:g})"
+    drawn = ["transrl(sigma=0.1)/seed-0", "transrl(sigma=0.1)/seed-1", f"{fallback}/seed-0"]
+    shared = ["sac/seed-0", "sac/seed-1", "ppo/seed-0", "ppo/seed-1"]
+    runs = [f"draw-{d}/{run}" for d in (0, 1) for run in drawn] + shared
     models = {run: (beta_dir / run / "model.zip").stat().st_mtime_ns for run in runs}
-    log = beta_dir / "evaluation" / "episode_log.jsonl"
-    lines = log.read_text().splitlines()
-    assert len(lines) == 6 * 2  # ue, pre-dso, dso and three models x 2 episodes
-    summary = pd.read_csv(tmp_path / "summary.csv")
-    # interrupted: ppo's run had not written its finished marker, the evaluation 3 rows
-    (beta_dir / "ppo" / "finished.json").unlink()
-    log.write_text("\n".join(lines[:3]) + "\n")
+    for d in (0, 1):  # the draw's teacher CTM, whatever the training seed
+        for run in drawn:
+            config = json.loads((beta_dir / f"draw-{d}" / run / "config.json").read_text())
+            assert config["train"]["mismatch_seed"] == d
+    logs = {where: (beta_dir / where / "episode_log.jsonl") for where in
+            ("evaluation-shared", "draw-0/evaluation", "draw-1/evaluation")}
+    lines = {where: log.read_text().splitlines() for where, log in logs.items()}
+    assert len(lines["evaluation-shared"]) == 5 * 2  # ue, 2 sac, 2 ppo x 2 episodes
+    assert len(lines["draw-1/evaluation"]) == (2 + len(drawn)) * 2  # pre-dso, dso, models
+    shared_summary = pd.read_csv(beta_dir / "evaluation-shared" / "summary.csv")
+    assert {"sac #0", "sac #1", "ppo #0", "ppo #1"} <= set(shared_summary["policy"])
+
+    training = pd.read_csv(tmp_path / "training.csv")
+    twin = training[(training["run"] == "transrl(sigma=0.1)") & (training["train_seed"] == 0)]
+    safe = training[training["run"] == fallback]
+    assert list(safe["mismatch_seed"]) == ["0", "1"] and len(twin) == 2
+    for (_, on), (_, off) in zip(safe.iterrows(), twin.iterrows(), strict=True):
+        rows = pd.read_csv(beta_dir / f"draw-{on['mismatch_seed']}" / drawn[2] / "episodes.csv")
+        assert on["share_overridden_steps"] == pytest.approx(
+            rows["overridden_steps"].sum() / (len(rows) * 4))  # tiny: 4 intervals
+        line = (f"| 0.1 | {on['mismatch_seed']} | transrl(sigma=0.1) | 0 | "
+                f"{off['share_worse_than_ue']:.3f} | {on['share_worse_than_ue']:.3f} | "
+                f"{on['share_overridden_steps']:.3f} |")
+        assert line in report_text(tmp_path), line
+
+    episodes = pd.read_csv(tmp_path / "episodes.csv")
+    ue = episodes[episodes["policy"] == "ue"].pivot(index="seed", columns="mismatch_seed",
+                                                    values="ttt")
+    assert list(ue.columns) == [0, 1] and (ue[0] == ue[1]).all()  # shared, in every draw
+    # pooled over training seeds, then draws: mean of the per-seed, per-draw differences
+    family = episodes[episodes["family"] == "transrl(sigma=0.1)"]
+    reference = episodes[episodes["policy"] == "pre-dso"].set_index(["mismatch_seed", "seed"])
+    diffs = [(rows.set_index(["mismatch_seed", "seed"])["ttt"] - reference["ttt"]).mean()
+             for _, rows in family.groupby("train_seed")]
+    summary = pd.read_csv(tmp_path / "summary.csv", dtype={"draw": str})
+    pooled = summary[(summary["draw"] == "pooled") & (summary["policy"] == "transrl(sigma=0.1)")]
+    assert pooled["units"].item() == 4  # 2 training seeds x 2 draws
+    assert pooled["diff_vs_pre-dso_veh_h"].item() == pytest.approx(sum(diffs) / 2 / 3600)
+    assert set(summary["draw"]) == {"0", "1", "pooled"}
+
+    # interrupted: ppo #1 had not written its finished marker, draw 1's evaluation 3 rows
+    (beta_dir / "ppo" / "seed-1" / "finished.json").unlink()
+    logs["draw-1/evaluation"].write_text("\n".join(lines["draw-1/evaluation"][:3]) + "\n")
     reproduce(network, "tiny", tmp_path, workers=1)
-    for run in runs[:2]:  # finished runs untouched
-        assert (beta_dir / run / "model.zip").stat().st_mtime_ns == models[run]
-    assert (beta_dir / "ppo" / "finished.json").exists()
-    again = log.read_text().splitlines()
-    assert again[:3] == lines[:3] and len(again) == 12  # only the 9 missing episodes re-run
-    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "summary.csv"), summary,
-                                  check_exact=True)
+    for run in runs:  # finished runs untouched
+        if run != "ppo/seed-1":
+            assert (beta_dir / run / "model.zip").stat().st_mtime_ns == models[run], run
+    assert (beta_dir / "ppo" / "seed-1" / "finished.json").exists()
+    assert logs["draw-0/evaluation"].read_text().splitlines() == lines["draw-0/evaluation"]
+    again = logs["draw-1/evaluation"].read_text().splitlines()
+    assert again[:3] == lines["draw-1/evaluation"][:3]
+    assert len(again) == len(lines["draw-1/evaluation"])  # only the missing episodes re-run
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "summary.csv", dtype={"draw": str}),
+                                  summary, check_exact=True)
+
+
+def test_small_budget_meets_the_half_width_rule_and_the_wall_time_targets() -> None:
+    """No simulation: the plan of ``small`` counted by hand, and its estimate at the slower end
+    of the measured SUMO episode times (two-route 1.5 s, corridor 12 s) within 2 h / 3 h."""
+    from transrl_sumo.evaluation.metrics import t_quantile
+    from transrl_sumo.reproduce import BUDGETS, estimated_hours, sumo_workload
+
+    small = BUDGETS["small"]
+    n = small.evaluation_episodes("two-route", 0.10)
+    assert t_quantile(0.975, n - 1) * 8.6 / n ** 0.5 <= 1.0  # the pilot's SD, veh·h
+    load = sumo_workload(small, "two-route")
+    # beta 0.1: 4 references + TransRL before RL + 2 x TransRL + 3 sweep + fallback + 2 x SAC
+    # + 2 x PPO = 15 policies x 300; beta 0.05 and 0.2: 12 policies x 60 and x 100; 2 workers
+    assert load["evaluation"] == (15 * 300 + 12 * 60 + 12 * 100) / 2
+    assert load["runs"] == 10 + 7 + 7  # beta 0.1: 2 + 3 sweep + fallback + 4; else 2 + 1 + 4
+    assert estimated_hours(small, "two-route", 1.5) <= 2.0
+    corridor = sumo_workload(small, "corridor")
+    # shared: ue, so-sumo, 2 x SAC, 2 x PPO; per draw: pre-dso, dso, 2 x TransRL, fallback
+    assert corridor["evaluation"] == (6 + 3 * 5) * 40 / 2
+    assert estimated_hours(small, "corridor", 12.0) <= 3.0

@@ -24,7 +24,7 @@ from transrl_sumo.errors import TransRLError
 from transrl_sumo.rl import checkpoint as checkpoint_module
 from transrl_sumo.rl.baselines import ALGORITHMS, AlgorithmChoice
 from transrl_sumo.rl.checkpoint import CheckpointStore
-from transrl_sumo.rl.teacher import TeacherConfig, load_teacher
+from transrl_sumo.rl.teacher import TeacherConfig
 from transrl_sumo.rl.training import (
     RUN_FILES,
     TrainConfig,
@@ -33,15 +33,19 @@ from transrl_sumo.rl.training import (
     planned_episodes,
     train,
 )
+from transrl_sumo.rl.transrl import TransRL
 from transrl_sumo.rl.vec_env import SeedSchedule
+from transrl_sumo.rl.warm_start import WarmStartConfig
 from transrl_sumo.sumo import RoutingEnv
 
 QUICK_TEACHER = TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=100)
+QUICK_WARM = WarmStartConfig(critic_steps=50)
 
 
 def _config(**kwargs) -> TrainConfig:
     values = {"algo": "transrl", "episodes": 4, "n_envs": 2, "sumo_iterations": 2,
-              "checkpoint_episodes": 2, "teacher": QUICK_TEACHER}
+              "checkpoint_episodes": 2, "teacher": QUICK_TEACHER,
+              "warm_start_settings": QUICK_WARM}
     return TrainConfig(**{**values, **kwargs})
 
 
@@ -85,20 +89,40 @@ def ppo_reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return run
 
 
-def test_train_writes_model_teacher_episodes_and_ue_check(tmp_path: Path) -> None:
-    episodes = train(str(TINY), _config(), tmp_path)
+@pytest.fixture(scope="module")
+def transrl_reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An uninterrupted, warm-started TransRL run: 2 workers, 4 episodes, UE check."""
+    run = tmp_path_factory.mktemp("transrl_reference")
+    train(str(TINY), _config(), run)
+    return run
+
+
+def test_train_writes_model_teacher_episodes_and_ue_check(transrl_reference: Path) -> None:
+    tmp_path = transrl_reference
+    episodes = pd.read_csv(tmp_path / "episodes.csv")
     assert list(episodes["episode"]) == [0, 1, 2, 3]
     assert list(episodes["seed"]) == [0, 1, 2, 3]  # row k has seed seed + k
     assert {"seed", "return", "ttt", "ue_ttt", "worse_than_ue"} <= set(episodes.columns)
     assert (episodes["worse_than_ue"] == (episodes["ttt"] > episodes["ue_ttt"])).all()
-    for name in ("model.zip", "teacher.pt", "teacher.json", "config.json", "finished.json",
-                 "reward_baseline.json", "episodes.csv", "checkpoints/latest"):
+    for name in ("model.zip", "initial_model.zip", "teacher.json", "config.json",
+                 "finished.json", "reward_baseline.json", "episodes.csv", "checkpoints/latest"):
         assert (tmp_path / name).exists(), name
+    assert not (tmp_path / "teacher.pt").exists()  # the teacher lives in the model
     meta = json.loads((tmp_path / "teacher.json").read_text())
-    assert meta["source_policy"] == "pre-dso" and meta["imitation_mse"] < 0.05
-    assert float(load_teacher(tmp_path / "teacher.pt").sigma) == pytest.approx(0.1)
-    baselines = json.loads((tmp_path / "reward_baseline.json").read_text())
-    assert [b["episodes"] for b in baselines] == [2, 2]  # each worker ran 2 of the 4
+    assert meta["source_policy"] == "pre-dso" and meta["imitation_max_error"] <= 0.0021
+    assert meta["mismatch_seed"] == 0 and meta["warm_start"]["behaviour_cloning"] == "copy"
+    model = TransRL.load(tmp_path / "model.zip", device="cpu")
+    initial = TransRL.load(tmp_path / "initial_model.zip", device="cpu")
+    assert model.teacher.sigma == pytest.approx(0.1) and model.teacher.inputs == (0,)
+    obs = th.rand((8, 5), generator=th.Generator().manual_seed(0))
+    assert th.equal(model.teacher.mean(obs), initial.teacher.mean(obs))  # frozen in training
+    counts = json.loads((tmp_path / "finished.json").read_text())["sumo_episodes"]
+    assert {k: counts[k] for k in ("training", "imitation", "teacher_rollouts", "total")} == {
+        "training": 4, "imitation": 2, "teacher_rollouts": 4, "total": 10}
+    assert counts["warmup_actions"] == "teacher"
+    reward = json.loads((tmp_path / "reward_baseline.json").read_text())
+    assert reward == json.loads((tmp_path / "config.json").read_text())["reward"]
+    assert reward["scale"] == 10.0 and len(reward["baseline"]) == 4 + 10  # + clearance ends
     state = json.loads((tmp_path / "checkpoints" / _latest(tmp_path) / "state.json").read_text())
     assert (state["episodes"], state["timesteps"]) == (4, 16)  # 4 steps per tiny episode
 
@@ -197,6 +221,20 @@ def test_a_crash_inside_a_checkpoint_keeps_the_previous_one(
     assert (tmp_path / "config.json").exists()
     train(str(TINY), _sac(), tmp_path, resume=True)
     _assert_same_run(tmp_path, sac_reference)
+
+
+def test_warm_started_transrl_resume_is_exact(tmp_path: Path, transrl_reference: Path) -> None:
+    """The warm start (teacher rollouts in the replay buffer, cloned actor, pre-trained critic,
+    teacher warm-up) happens once, before the first checkpoint, and a resume continues it."""
+    def interrupt(done: int) -> None:
+        if done == 3:  # like a second Ctrl-C: stop at once, keep the checkpoint after 2
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(str(TINY), _config(), tmp_path, progress=interrupt)
+    assert _latest(tmp_path) == "episodes-000002"
+    train(str(TINY), _config(), tmp_path, resume=True)
+    _assert_same_run(tmp_path, transrl_reference, algo="transrl")
 
 
 def test_ppo_resume_after_an_interrupt_is_exact(tmp_path: Path, ppo_reference: Path) -> None:

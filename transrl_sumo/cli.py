@@ -192,8 +192,9 @@ def options_train(parser: argparse.ArgumentParser) -> list[Option]:
     parser.add_argument("network", help=NETWORK_HELP)
     options = add_settings(
         parser, TrainConfig,
-        ["algo", "episodes", "sigma", "alpha", "beta", "seed", "n_envs", "mismatch",
-         "checkpoint_episodes", "sumo_iterations", "ue_check"],
+        ["algo", "episodes", "sigma", "sigma_kind", "alpha", "beta", "seed", "n_envs",
+         "mismatch", "mismatch_seed", "warm_start", "checkpoint_episodes", "sumo_iterations",
+         "ue_check"],
         flags={"checkpoint_episodes": "--checkpoint-every", "sumo_iterations": "--ue-iterations"},
         required=["algo", "episodes"])
     parser.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
@@ -202,6 +203,8 @@ def options_train(parser: argparse.ArgumentParser) -> list[Option]:
 
 
 def cmd_train(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
     from transrl_sumo.io import check_output_dir
     from transrl_sumo.rl.training import TrainConfig, train
 
@@ -218,6 +221,8 @@ def cmd_train(args: argparse.Namespace) -> None:
                "mean_wall_seconds_per_episode": float(episodes["wall_seconds"].mean())}
     if "worse_than_ue" in episodes:
         summary["share_worse_than_ue"] = float(episodes["worse_than_ue"].mean())
+    finished = json.loads((Path(args.out) / "finished.json").read_text())
+    summary["sumo_episodes"] = finished.get("sumo_episodes")  # warm-up, teacher rollouts too
     print(json.dumps(summary))
 
 

@@ -4,29 +4,58 @@
 
 * ``two-route`` at beta in {0.05, 0.10, 0.20}, the CTM as calibrated (its mismatch to SUMO is
   the model error);
-* ``corridor`` at beta = 0.10 with a +-10-20 % CTM mismatch (speeds and capacities).
+* ``corridor`` at beta = 0.10 with a +-10-20 % CTM mismatch (speeds and capacities), one
+  comparison per mismatch draw (:attr:`Budget.mismatch_seeds`).
 
-For every beta: train TransRL for each sigma in {0.05, 0.10, 0.20}, SAC and PPO (same seed,
-so the same training demand); evaluate UE, pre-DSO, DSO and the trained models on common
-evaluation seeds; then write ``summary.csv`` / ``summary.md`` (grouped by beta), ``ttt.png``,
-``training.png``, ``policy_evolution.png`` and ``report.md`` with timings.
+**Comparisons.** A comparison is (network, beta, mismatch draw): its teacher, pre-DSO and DSO
+use the same CTM and draw, whatever the training seed (the draw goes into the training runs'
+``TrainConfig.mismatch_seed`` and the evaluation's ``AssignmentContext``). In each, TransRL
+(for each sigma of :attr:`Budget.sigmas`), SAC and PPO are trained once per training seed
+(:attr:`Budget.train_seeds`; seed s: episode k of the run has demand seed s + k, and s seeds
+the learner and its teacher network); the sigmas of :attr:`Budget.sweep` with the first
+training seed only. SAC, PPO, ``ue``, ``so-sumo`` and ``dp`` use no CTM, so they are trained
+and evaluated once and shared by the draws. With :attr:`Budget.fallback_distance` TransRL at
+the default sigma is trained once more with the safety fallback on (first training seed), and
+the training table sets its shares beside those of its twin without it. Before training, UE is
+run on every training demand seed in parallel (:func:`prefill_ue_checks`), for the runs' UE
+comparison.
 
-Re-running after an interruption continues where it stopped: a training run that finished with
-the same configuration (its ``model.zip`` and ``finished.json``) is skipped (its time shows as
-nan), an unfinished one resumes from its last checkpoint, and the evaluation simulates only the
-episodes missing from its ``episode_log.jsonl``.
+**Evaluation.** Every policy runs on the same demand seeds 1000 .. 1000 + N - 1 (common random
+numbers; N per network and beta, :meth:`Budget.evaluation_episodes`). The tables
+(:func:`~transrl_sumo.evaluation.metrics.summarise_policies`) give per policy family (a
+learner pooled over its training seeds) mean ± SE, SD, CVaR10 %, CTTRaR10 % against UE and the
+paired difference to pre-DSO with a 95 % Student-t interval over the demand seeds, pooled over
+training seeds as the mean of the per-seed differences (and over the draws on ``corridor``,
+where every draw also has its own block); a second table has one row per training seed. The
+references: ``dso`` (SO on the CTM with the episode's realised demand: an oracle), ``so-sumo``
+(SO solved in SUMO itself with mean demand: pre-DSO with a perfect model) and, on two-route,
+``dp`` (the DP stochastic optimum, which reads SUMO's true queue state; shown as
+:data:`DP_LABEL`). On two-route the default-sigma TransRL is also evaluated before any RL
+update (its warm-started ``initial_model.zip``, first training seed; family ``... before RL``).
 
-Budgets (:data:`BUDGETS`): ``smoke`` exercises every stage in about a minute on the tiny
-budget (one beta, one sigma; in the test suite), ``small`` fits in under an hour on 2 cores for
-each network, ``paper`` uses the paper-scale counts given there.
+**Outputs** in ``out_dir``: ``report.md``; ``summary.csv/md`` (per family), ``summary_seeds.csv``
+(per training seed), ``episodes.csv`` (with draws, the rows of the shared policies once per
+draw), ``training.csv``; ``ttt.png``, ``paired_differences.png``,
+``training.png``, ``policy_evolution.png``. Re-running after an interruption continues where it
+stopped: a training run that finished with the same configuration (its ``model.zip`` and
+``finished.json``) is skipped (its time shows as nan), an unfinished one resumes from its last
+checkpoint, and each evaluation simulates only the episodes missing from its
+``episode_log.jsonl``.
+
+Budgets (:data:`BUDGETS`; their counts and wall-time estimates in :class:`Budget`): ``smoke``
+exercises every stage on two-route (one beta, one sigma, one training seed, 2 evaluation
+episodes; the safety-fallback run and the draws are exercised by the tiny study of the tests)
+in a few minutes, most of them the one-off UE solves (cached); ``small`` is the study of the
+README; ``paper`` uses paper-scale counts.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import pandas as pd
@@ -38,8 +67,13 @@ from transrl_sumo.evaluation.evaluate import (
     mean_first_path_ratio,
     write_episodes_csv,
 )
-from transrl_sumo.evaluation.metrics import summarise_policies
+from transrl_sumo.evaluation.metrics import (
+    assign_training_seeds,
+    broadcast_shared_rows,
+    summarise_policies,
+)
 from transrl_sumo.evaluation.plots import (
+    plot_paired_differences,
     plot_policy_evolution,
     plot_training_curves,
     plot_ttt_distribution,
@@ -47,48 +81,357 @@ from transrl_sumo.evaluation.plots import (
 from transrl_sumo.evaluation.tables import summary_markdown, write_summary
 from transrl_sumo.io import atomic_write_text, check_output_dir
 from transrl_sumo.policies import AssignmentContext
+from transrl_sumo.policies.reward_reference import REFERENCE_EPISODES
+from transrl_sumo.policies.ue_reference import cached_ttt_per_seed, ue_cache_key
+from transrl_sumo.rl.baselines import AlgorithmChoice
 from transrl_sumo.rl.teacher import TeacherConfig
-from transrl_sumo.rl.training import TrainConfig, is_finished, train
+from transrl_sumo.rl.training import TrainConfig, is_finished, planned_episodes, train
+from transrl_sumo.rl.warm_start import (
+    INITIAL_MODEL,
+    WarmStartConfig,
+    needs_teacher,
+    teacher_rollout_episodes,
+    warm_start_on,
+)
 from transrl_sumo.scenario.registry import resolve_scenario
 from transrl_sumo.settings import check_setting
+
+PAPER_BETAS = {"two-route": (0.05, 0.10, 0.20), "corridor": (0.10,)}
+MISMATCH = {"two-route": None, "corridor": (0.10, 0.20)}
+#: Reference policies per network; other networks (tests) get :data:`DEFAULT_REFERENCES`.
+REFERENCES = {"two-route": ("ue", "pre-dso", "dso", "dp"),
+              "corridor": ("ue", "pre-dso", "dso", "so-sumo")}
+DEFAULT_REFERENCES = ("ue", "pre-dso", "dso")
+#: References that use the CTM (and so the mismatch draw); the others run in SUMO only.
+DRAWN_REFERENCES = frozenset({"pre-dso", "dso"})
+#: Name of the ``dp`` policy in the study's tables.
+DP_LABEL = "dp (reads SUMO state)"
+#: The paired difference of the tables is against this policy.
+PAIRED_WITH = "pre-dso"
+#: The evaluation-count rule: the half-width target (veh·h) of the paired 95 % interval ...
+HALF_WIDTH_TARGET = 1.0
+#: ... on this network at this beta (issue 8).
+HALF_WIDTH_AT = ("two-route", 0.10)
+#: Networks on which the default-sigma TransRL before any RL update (its warm-started
+#: ``initial_model.zip``, first training seed) is evaluated too (issue 8: within 1 % of pre-DSO).
+BEFORE_RL_NETWORKS = frozenset({"two-route"})
+#: Family-name suffix of that model.
+BEFORE_RL = " before RL"
+#: TransRL's default sigma (the fallback run and one-sigma budgets use it).
+DEFAULT_SIGMA = TrainConfig.sigma
+#: Trust region of the study's safety-fallback run: max-norm distance to the teacher's action,
+#: action units (``TrainConfig.fallback_distance``; chosen, not tuned: a fifth of the box).
+FALLBACK_DISTANCE = 0.2
+
+
+@dataclass(frozen=True)
+class Sigma:
+    """A TransRL teacher spread: ``TrainConfig.sigma`` = value read as ``sigma_kind`` = kind
+    (``variance``, the paper's reading, or ``sd``). A plain float in a budget is a variance."""
+
+    value: float
+    kind: str = "variance"
+
+
+def _sigma(entry: float | Sigma) -> Sigma:
+    return entry if isinstance(entry, Sigma) else Sigma(float(entry))
+
+
+SigmaTable = tuple[float | Sigma, ...] | Mapping[str, tuple[float | Sigma, ...]
+                                                  | Mapping[float, tuple[float | Sigma, ...]]]
 
 
 @dataclass(frozen=True)
 class Budget:
-    """How much of the study to run."""
+    """How much of the study to run.
+
+    Attributes:
+        name: budget name.
+        train_episodes: per network, training episodes of every run.
+        eval_episodes: per network, evaluation episodes per policy: a count for every beta,
+            or a ``{beta: count}`` mapping (see :meth:`evaluation_episodes`).
+        sigmas: TransRL's sigmas trained with every training seed: one tuple for all, or per
+            network a tuple or a ``{beta: tuple}`` mapping (floats: variances, or
+            :class:`Sigma`); see :meth:`network_sigmas`.
+        sweep: more sigmas (same forms; none if the network or beta is absent), a
+            sensitivity study trained with the first training seed only.
+        betas: per network.
+        ctm_iterations, sumo_iterations: MSA iterations of the CTM and SUMO solves.
+        teacher: the teacher's imitation settings; warm_start: the warm start's (TransRL).
+        n_envs: parallel SUMO workers of a training run.
+        train_seeds: the training seeds of every learner.
+        mismatch_seeds: the CTM mismatch draws of a network with a mismatch (corridor).
+        fallback_distance: also train TransRL at the default sigma with the safety fallback
+            at this distance (first training seed), in every comparison; None: no such run.
+
+    The ``small`` budget (2 cores). Training: 60 (two-route) / 30 (corridor) episodes per
+    run; training seeds 0 and 500 for TransRL at the default sigma, SAC and PPO (disjoint
+    training demand, seeds 0-59 and 500-559, below the evaluation seeds 1000..); a sigma sweep
+    at two-route beta 0.1 (sigma 0.05 and 0.2, and 0.1 read as an SD) with seed 0 only; the
+    safety-fallback run (distance :data:`FALLBACK_DISTANCE`) in every comparison; corridor
+    draws 0, 1, 2. Evaluation counts by the rule of issue 8 (:data:`HALF_WIDTH_TARGET`): the
+    95 % paired interval of a learner's difference to pre-DSO within +-1 veh·h on two-route at
+    beta 0.1. Pilot, ``python benchmarks/evaluation_pilot.py --episodes 60`` (two-route, beta
+    0.1, training-range demand seeds 0-59, never the evaluation seeds): the SD of TTT(policy) -
+    TTT(pre-dso) is 8.6 veh·h for dso, 8.0 for dp and 8.2 for ue (10.5, 9.6, 6.3 on the first
+    30 seeds: pre-DSO's open loop breaks down in about a quarter of the episodes, and a policy
+    that avoids it gains 10-35 veh·h there). For SD 8.6, 288 episodes give +-1 veh·h
+    (:func:`~transrl_sumo.evaluation.metrics.episodes_for_half_width`): 300 at beta 0.1
+    (enough up to SD 8.8; the report states the half-widths reached). Without a rule, beta 0.05
+    and 0.2 get 60 and 100 episodes and the corridor 40 (per draw; the pooled interval averages
+    the three), to stay within the wall-time targets.
+
+    Wall time of ``small`` on 2 cores (:func:`estimated_hours`: SUMO episode slots x seconds
+    per episode, plus :data:`RUN_OVERHEAD_S` per run): two-route 3210 evaluation + 720
+    training + 120 teacher + 180 UE-check + 74 reference slots and 24 runs, i.e. 82 / 100 /
+    118 min at 1.0 / 1.25 / 1.5 s per episode (target 2 h); corridor 420 + 197 + 90 + 32 + 78
+    slots and 13 runs, 154 / 168 min at 11 / 12 s per episode (target 3 h).
+    """
 
     name: str
-    train_episodes: dict[str, int]  # per network
-    eval_episodes: int
-    sigmas: tuple[float, ...]
-    betas: dict[str, tuple[float, ...]]  # per network
+    train_episodes: Mapping[str, int]
+    eval_episodes: Mapping[str, int | Mapping[float, int]]
+    sigmas: SigmaTable
+    betas: Mapping[str, tuple[float, ...]]
     ctm_iterations: int
     sumo_iterations: int
-    teacher: TeacherConfig
+    teacher: TeacherConfig = field(default_factory=TeacherConfig)
+    warm_start: WarmStartConfig = field(default_factory=WarmStartConfig)
     n_envs: int = 2
+    train_seeds: tuple[int, ...] = (0,)
+    mismatch_seeds: tuple[int, ...] = (0,)
+    fallback_distance: float | None = FALLBACK_DISTANCE
+    sweep: SigmaTable = ()
 
+    def evaluation_episodes(self, network: str, beta: float) -> int:
+        """Evaluation episodes per policy of ``network`` at ``beta``."""
+        counts = self.eval_episodes[network]
+        return int(counts if isinstance(counts, int) else counts[beta])
 
-PAPER_BETAS = {"two-route": (0.05, 0.10, 0.20), "corridor": (0.10,)}
-MISMATCH = {"two-route": None, "corridor": (0.10, 0.20)}
+    def network_sigmas(self, network: str, beta: float, sweep: bool = False
+                       ) -> tuple[Sigma, ...]:
+        """TransRL's sigmas on ``network`` at ``beta`` (``sweep``: those of the sweep)."""
+        table = self.sweep if sweep else self.sigmas
+        entries = table if isinstance(table, tuple) else table.get(network, ())
+        entries = entries if isinstance(entries, tuple) else entries.get(beta, ())
+        return tuple(_sigma(entry) for entry in entries)
+
 
 BUDGETS = {
-    "smoke": Budget("smoke", {"two-route": 2, "corridor": 2}, 2, (0.10,),
-                    {"two-route": (0.10,), "corridor": (0.10,)}, 10, 2,
-                    TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=200)),
-    "small": Budget("small", {"two-route": 60, "corridor": 30}, 20, (0.05, 0.10, 0.20),
-                    PAPER_BETAS, 100, 20, TeacherConfig()),
-    "paper": Budget("paper", {"two-route": 300, "corridor": 300}, 100, (0.05, 0.10, 0.20),
-                    PAPER_BETAS, 200, 50, TeacherConfig(rollouts=4, perturbed_rollouts=16)),
+    "smoke": Budget("smoke", {"two-route": 2, "corridor": 2}, {"two-route": 2, "corridor": 2},
+                    (DEFAULT_SIGMA,), {"two-route": (0.10,), "corridor": (0.10,)}, 10, 2,
+                    TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=200),
+                    WarmStartConfig(teacher_rollouts=2, bc_iterations=100, critic_steps=50),
+                    fallback_distance=None),
+    "small": Budget("small", {"two-route": 60, "corridor": 30},
+                    {"two-route": {0.05: 60, 0.10: 300, 0.20: 100}, "corridor": 40},
+                    (DEFAULT_SIGMA,), PAPER_BETAS, 100, 20, TeacherConfig(),
+                    train_seeds=(0, 500), mismatch_seeds=(0, 1, 2),
+                    sweep={"two-route": {0.10: (0.05, 0.20, Sigma(0.10, "sd"))}}),
+    "paper": Budget("paper", {"two-route": 300, "corridor": 300},
+                    {"two-route": 400, "corridor": 100}, (0.05, 0.10, 0.20), PAPER_BETAS,
+                    200, 50, TeacherConfig(rollouts=4, perturbed_rollouts=16),
+                    train_seeds=(0, 500), mismatch_seeds=(0, 1, 2),
+                    sweep={"two-route": {0.10: (Sigma(0.10, "sd"),)}}),
 }
 
 
-def _runs(budget: Budget, network: str, beta: float) -> list[TrainConfig]:
-    base = TrainConfig(episodes=budget.train_episodes[network], beta=beta, seed=0,
+# -- the plan: training runs and evaluations -----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    """One training run of the study.
+
+    Attributes:
+        family: the policy family in the tables (the run's label).
+        config: the run's configuration; directory: its output directory.
+        draw: the mismatch draw it depends on (None: independent of the draw, or no draw).
+        twin: for a safety-fallback run, the family of the same run without it.
+        before_rl: stands for the run's warm-started model before its first RL update
+            (``initial_model.zip``; evaluated, not trained: the run itself is planned too).
+    """
+
+    family: str
+    config: TrainConfig
+    directory: Path
+    draw: int | None
+    twin: str | None = None
+    before_rl: bool = False
+
+    @property
+    def model(self) -> str:
+        """The model file, as the evaluation's policy specification."""
+        return str(self.directory / (INITIAL_MODEL if self.before_rl else "model.zip"))
+
+    @property
+    def seed(self) -> int:
+        return self.config.seed
+
+
+@dataclass(frozen=True)
+class StudyEvaluation:
+    """One evaluation: policies on common demand seeds with one assignment context.
+
+    Attributes:
+        directory: its output directory; draw: its mismatch draw (None: shared by the draws).
+        references: the reference policies it runs; runs: the trained models it runs.
+        context: settings of its assignment-based policies.
+    """
+
+    directory: Path
+    draw: int | None
+    references: tuple[str, ...]
+    runs: tuple[StudyRun, ...]
+    context: AssignmentContext
+
+    @property
+    def policies(self) -> tuple[str, ...]:
+        return (*self.references, *(run.model for run in self.runs))
+
+
+def with_draw(config: TrainConfig, draw: int | None) -> TrainConfig:
+    """``config`` with the comparison's mismatch draw (its teacher's CTM); unchanged for none."""
+    return config if draw is None else replace(config, mismatch_seed=draw)
+
+
+def with_fallback(config: TrainConfig, distance: float) -> TrainConfig:
+    """``config`` with the safety fallback on at ``distance`` (action units)."""
+    return replace(config, fallback_distance=distance)
+
+
+def draws(budget: Budget, network: str) -> tuple[int | None, ...]:
+    """The mismatch draws of ``network``'s comparisons: (None,) without a mismatch."""
+    return budget.mismatch_seeds if MISMATCH[network] is not None else (None,)
+
+
+def references(network: str) -> tuple[str, ...]:
+    return REFERENCES.get(network, DEFAULT_REFERENCES)
+
+
+def plan_runs(budget: Budget, network: str, beta: float, beta_dir: Path) -> list[StudyRun]:
+    """Every training run at ``beta``: per draw TransRL (sigmas x training seeds, the sweep's
+    sigmas x the first seed, the fallback run), then SAC and PPO per training seed (shared by
+    the draws). The fallback run's ``twin`` is the same run without the fallback."""
+    episodes = budget.train_episodes[network]
+    base = TrainConfig(episodes=episodes, beta=beta, seed=budget.train_seeds[0],
                        n_envs=budget.n_envs, mismatch=MISMATCH[network],
-                       teacher=budget.teacher, sumo_iterations=budget.sumo_iterations,
-                       checkpoint_episodes=max(2, budget.train_episodes[network] // 5))
-    runs = [replace(base, algo="transrl", sigma=s) for s in budget.sigmas]
-    return runs + [replace(base, algo="sac"), replace(base, algo="ppo")]
+                       teacher=budget.teacher, warm_start_settings=budget.warm_start,
+                       sumo_iterations=budget.sumo_iterations,
+                       checkpoint_episodes=max(2, episodes // 5))
+    first = budget.train_seeds[:1]
+    runs = []
+    for draw in draws(budget, network):
+        where = beta_dir if draw is None else beta_dir / f"draw-{draw}"
+        drawn = with_draw(replace(base, algo="transrl"), draw)
+        variants = [(sigma, budget.train_seeds) for sigma in budget.network_sigmas(network, beta)]
+        variants += [(sigma, first) for sigma in budget.network_sigmas(network, beta, sweep=True)]
+        for sigma, seeds in variants:
+            for seed in seeds:
+                config = replace(drawn, sigma=sigma.value, sigma_kind=sigma.kind, seed=seed)
+                runs.append(StudyRun(config.label, config, where / config.label / f"seed-{seed}",
+                                     draw))
+        if budget.fallback_distance is not None:
+            twin = replace(drawn, sigma=DEFAULT_SIGMA)
+            config = with_fallback(twin, budget.fallback_distance)
+            runs.append(StudyRun(config.label, config,
+                                 where / config.label / f"seed-{config.seed}", draw,
+                                 twin=twin.label))
+    for algo in ("sac", "ppo"):
+        for seed in budget.train_seeds:
+            config = replace(base, algo=algo, seed=seed)
+            runs.append(StudyRun(config.label, config, beta_dir / algo / f"seed-{seed}", None))
+    return runs
+
+
+def before_rl_runs(network: str, runs: list[StudyRun]) -> list[StudyRun]:
+    """On :data:`BEFORE_RL_NETWORKS`, per draw the default-sigma TransRL run of the first
+    training seed as its model before RL (if that run is warm-started)."""
+    if network not in BEFORE_RL_NETWORKS:
+        return []
+    chosen: dict[int | None, StudyRun] = {}
+    for run in runs:
+        config = run.config
+        if config.algo == "transrl" and warm_start_on(config) and run.twin is None \
+                and config.sigma == DEFAULT_SIGMA and config.sigma_kind == TrainConfig.sigma_kind \
+                and run.draw not in chosen:
+            chosen[run.draw] = replace(run, family=run.family + BEFORE_RL, before_rl=True)
+    return list(chosen.values())
+
+
+def plan_evaluations(budget: Budget, network: str, beta_dir: Path,
+                     runs: list[StudyRun]) -> list[StudyEvaluation]:
+    """Without a mismatch one evaluation of everything; with one, an evaluation of the
+    draw-independent policies and one per draw of pre-DSO, DSO and the TransRL runs. The
+    models before RL (:func:`before_rl_runs`) come right after the references."""
+    runs = before_rl_runs(network, runs) + runs
+    refs = references(network)
+    context = AssignmentContext(mismatch=MISMATCH[network], ctm_iterations=budget.ctm_iterations,
+                                sumo_iterations=budget.sumo_iterations)
+    all_draws = draws(budget, network)
+    if all_draws == (None,):
+        return [StudyEvaluation(beta_dir / "evaluation", None, refs, tuple(runs), context)]
+    shared = StudyEvaluation(beta_dir / "evaluation-shared", None,
+                             tuple(r for r in refs if r not in DRAWN_REFERENCES),
+                             tuple(run for run in runs if run.draw is None), context)
+    return [shared] + [
+        StudyEvaluation(beta_dir / f"draw-{draw}" / "evaluation", draw,
+                        tuple(r for r in refs if r in DRAWN_REFERENCES),
+                        tuple(run for run in runs if run.draw == draw),
+                        replace(context, mismatch_seed=draw))
+        for draw in all_draws]
+
+
+# -- workload and wall-time estimate --------------------------------------------------------------
+
+#: Wall time per run besides its SUMO episodes, s: worker start-up, gradient updates (2 per
+#: transition x ~12 ms on two-route) and the warm start's fits (estimate, 2 cores).
+RUN_OVERHEAD_S = {"two-route": 25.0, "corridor": 20.0}
+
+
+def sumo_workload(budget: Budget, network: str, workers: int = EvaluationConfig.workers
+                  ) -> dict[str, float]:
+    """The study's SUMO episodes as *slots* (episode durations back to back: parallel
+    episodes divided by their processes), per stage: ``training`` (n_envs workers; PPO rounded
+    to rollouts), ``teacher`` (imitation and warm-start rollouts, in the training process),
+    ``ue_check`` (UE on every training demand seed, ``workers`` processes), ``reference``
+    (the reward baseline's UE episodes and the SUMO solves: UE, the baseline's UE, so-sumo;
+    one process) and ``evaluation`` (``workers`` processes); ``runs``: training runs."""
+    slots = dict.fromkeys(("training", "teacher", "ue_check", "reference", "evaluation"), 0.0)
+    runs = 0
+    refs = references(network)
+    for beta in budget.betas[network]:
+        planned = plan_runs(budget, network, beta, Path("."))
+        runs += len(planned)
+        seeds: set[int] = set()
+        for run in planned:
+            config = run.config
+            slots["training"] += len(training_seeds(run)) / config.n_envs
+            slots["teacher"] += (config.teacher.episodes if needs_teacher(config) else 0) \
+                + teacher_rollout_episodes(config)
+            seeds |= set(training_seeds(run))
+        slots["ue_check"] += len(seeds) / workers  # prefill_ue_checks
+        slots["reference"] += REFERENCE_EPISODES
+        count = budget.evaluation_episodes(network, beta)
+        slots["evaluation"] += sum(len(e.policies) * count / workers
+                                   for e in plan_evaluations(budget, network, Path("."), planned))
+    slots["reference"] += budget.sumo_iterations * (1 + ("so-sumo" in refs)) \
+        + AssignmentContext().sumo_iterations  # the reward baseline's own UE solve
+    return {**slots, "runs": float(runs)}
+
+
+def estimated_hours(budget: Budget, network: str, seconds_per_episode: float,
+                    workers: int = EvaluationConfig.workers) -> float:
+    """Wall time of a fresh study, h: :func:`sumo_workload`'s slots x ``seconds_per_episode``
+    (one SUMO episode in one process of a busy pair of cores) plus :data:`RUN_OVERHEAD_S` per
+    training run."""
+    load = sumo_workload(budget, network, workers)
+    slots = sum(v for k, v in load.items() if k != "runs")
+    return (slots * seconds_per_episode + load["runs"] * RUN_OVERHEAD_S.get(network, 20.0)) \
+        / 3600.0
+
+
+# -- the study -----------------------------------------------------------------------------------
 
 
 def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
@@ -108,73 +451,388 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
     out = check_output_dir(out_dir or f"runs/reproduce-{network}-{budget_name}", "out_dir")
     budget = BUDGETS[budget_name]
     say = log or (lambda message: None)
-    context = AssignmentContext(mismatch=MISMATCH[network], ctm_iterations=budget.ctm_iterations,
-                                sumo_iterations=budget.sumo_iterations)
+    steps = resolve_scenario(network).timing.intervals
     timings: dict[str, float] = {}
-    all_episodes, curves, train_rows = [], {}, []
+    all_episodes, curves, train_rows, all_runs = [], {}, [], []
     for beta in budget.betas[network]:
         beta_dir = out / f"beta-{beta:g}"
-        models = []
-        for run in _runs(budget, network, beta):
-            run_dir = beta_dir / run.label
-            finished = is_finished(run_dir, network, run)  # then train() only reads it back
-            say(f"[{network} beta={beta:g}] training {run.label} ({run.episodes} episodes)"
+        runs = plan_runs(budget, network, beta, beta_dir)
+        all_runs += runs
+        started = time.perf_counter()
+        if workers > 1 and prefill_ue_checks(network, beta, runs, budget, workers,
+                                             beta_dir / "ue-check"):
+            timings[f"UE on the training seeds beta={beta:g}"] = time.perf_counter() - started
+        for run in runs:
+            name = _run_name(run, beta)
+            finished = is_finished(run.directory, network, run.config)  # then train() reads
+            say(f"[{network}] training {name} ({run.config.episodes} episodes)"
                 + (": finished earlier, skipped" if finished else ""))
             started = time.perf_counter()
-            episodes = train(network, run, run_dir, resume=True)
+            episodes = train(network, run.config, run.directory, resume=True)
             seconds = float("nan") if finished else time.perf_counter() - started
-            timings[f"train {run.label} beta={beta:g}"] = seconds
-            models.append(str(run_dir / "model.zip"))
-            curves[f"{run.label}, beta={beta:g}"] = episodes
-            teacher_file = run_dir / "teacher.json"
-            mse = (json.loads(teacher_file.read_text())["imitation_mse"]
-                   if teacher_file.exists() else None)
-            train_rows.append({"beta": beta, "run": run.label, "episodes": len(episodes),
-                               "seconds": seconds, "teacher_mse": mse,
-                               "wall_s_per_episode": episodes["wall_seconds"].mean(),
-                               "share_worse_than_ue": episodes.get("worse_than_ue",
-                                                                   pd.Series(dtype=float)).mean()})
-        say(f"[{network} beta={beta:g}] evaluating {3 + len(models)} policies x "
-            f"{budget.eval_episodes} episodes")
-        config = EvaluationConfig(policies=("ue", "pre-dso", "dso", *models),
-                                  episodes=budget.eval_episodes, beta=beta, workers=workers,
-                                  context=context)
-        started = time.perf_counter()
-        episodes = evaluate(network, config, beta_dir / "evaluation")
-        timings[f"evaluate beta={beta:g}"] = time.perf_counter() - started
-        episodes.insert(0, "beta", beta)
-        all_episodes.append(episodes)
-    return _report(network, budget, out, pd.concat(all_episodes, ignore_index=True), curves,
-                   pd.DataFrame(train_rows), timings)
+            timings[f"train {name}"] = seconds
+            curves.setdefault(_curve_name(run, beta), []).append(episodes)
+            train_rows.append(training_row(run, beta, episodes, seconds, steps))
+        for evaluation in plan_evaluations(budget, network, beta_dir, runs):
+            count = budget.evaluation_episodes(network, beta)
+            where = "" if evaluation.draw is None else f" draw={evaluation.draw}"
+            say(f"[{network} beta={beta:g}{where}] evaluating {len(evaluation.policies)} "
+                f"policies x {count} episodes")
+            config = EvaluationConfig(policies=evaluation.policies, episodes=count, beta=beta,
+                                      workers=workers, context=evaluation.context)
+            started = time.perf_counter()
+            rows = evaluate(network, config, evaluation.directory)
+            timings[f"evaluate beta={beta:g}{where}"] = time.perf_counter() - started
+            all_episodes.append(tag_episodes(rows, evaluation, beta,
+                                             MISMATCH[network] is not None))
+    episodes = pd.concat(all_episodes, ignore_index=True)
+    if MISMATCH[network] is not None:
+        episodes = broadcast_shared_rows(episodes, "mismatch_seed")
+        episodes["mismatch_seed"] = episodes["mismatch_seed"].astype(int)
+    order = [*map(_shown_name, references(network)),
+             *(run.family for run in before_rl_runs(network, all_runs)),
+             *(run.family for run in all_runs)]
+    episodes = in_table_order(episodes, order)
+    return _report(network, budget, out, episodes, curves, pd.DataFrame(train_rows), all_runs,
+                   timings)
+
+
+def training_seeds(run: StudyRun) -> range:
+    """The demand seeds of a run's training episodes (row k: seed + k)."""
+    episodes = planned_episodes(run.config, AlgorithmChoice(algo=run.config.algo))
+    return range(run.config.seed, run.config.seed + episodes)
+
+
+def contiguous(seeds: list[int]) -> list[tuple[int, int]]:
+    """``(first, count)`` of each run of consecutive seeds in sorted ``seeds``."""
+    spans: list[tuple[int, int]] = []
+    for seed in seeds:
+        if spans and spans[-1][0] + spans[-1][1] == seed:
+            spans[-1] = (spans[-1][0], spans[-1][1] + 1)
+        else:
+            spans.append((seed, 1))
+    return spans
+
+
+#: Fewer training seeds than this are left to the runs' own (serial) UE comparison: a worker
+#: pool costs more than it saves.
+PREFILL_MIN_SEEDS = 10
+
+
+def prefill_ue_checks(network: str, beta: float, runs: list[StudyRun], budget: Budget,
+                      workers: int, directory: Path) -> bool:
+    """UE on every training demand seed of ``runs``, in ``workers`` parallel processes, into
+    the cache the training runs' UE comparison reads (``ue_episodes``,
+    :mod:`transrl_sumo.policies.ue_reference`; the same UE solve, so the same TTT): the
+    comparison then simulates nothing. Seeds already cached are not run; each span of missing
+    seeds is one evaluation in ``directory`` (resumable like the others). Returns whether it
+    ran (not below :data:`PREFILL_MIN_SEEDS` seeds)."""
+    seeds = sorted({seed for run in runs if run.config.ue_check for seed in training_seeds(run)})
+    context = AssignmentContext(sumo_iterations=budget.sumo_iterations)
+
+    def simulate(missing: list[int]) -> dict[int, float]:
+        ttt: dict[int, float] = {}
+        for first, count in contiguous(sorted(missing)):
+            config = EvaluationConfig(policies=("ue",), episodes=count, seed=first, beta=beta,
+                                      workers=workers, context=context)
+            rows = evaluate(network, config, directory / f"seeds-{first}-{first + count - 1}")
+            ttt.update(zip(rows["seed"].astype(int), rows["ttt"].astype(float), strict=True))
+        return ttt
+
+    if len(seeds) < PREFILL_MIN_SEEDS:
+        return False
+    cached_ttt_per_seed(ue_cache_key(resolve_scenario(network), beta, budget.sumo_iterations),
+                        seeds, simulate)
+    return True
+
+
+def _draw_text(draw: int | None) -> str:
+    return "" if draw is None else f" draw={draw}"
+
+
+def _run_name(run: StudyRun, beta: float) -> str:
+    return f"{run.family} #{run.seed} beta={beta:g}{_draw_text(run.draw)}"
+
+
+def _curve_name(run: StudyRun, beta: float) -> str:
+    return f"{run.family}, beta={beta:g}" + ("" if run.draw is None else f", draw {run.draw}")
+
+
+def _shown_name(policy: str) -> str:
+    return DP_LABEL if policy == "dp" else policy
+
+
+def in_table_order(episodes: pd.DataFrame, families: list[str]) -> pd.DataFrame:
+    """Episodes sorted by group, then family in the order of ``families`` (references first,
+    then the learners as planned; others last), training seed and demand seed."""
+    rank = {name: i for i, name in enumerate(dict.fromkeys(families))}
+    keys = [c for c in ("beta", "mismatch_seed") if c in episodes.columns]
+    frame = episodes.assign(_rank=episodes["family"].map(rank).fillna(len(rank)))
+    frame = frame.sort_values([*keys, "_rank", "train_seed", "seed"], kind="stable",
+                              na_position="first")
+    return frame.drop(columns="_rank").reset_index(drop=True)
+
+
+def tag_episodes(rows: pd.DataFrame, evaluation: StudyEvaluation, beta: float,
+                 with_draws: bool) -> pd.DataFrame:
+    """An evaluation's episodes named for the study: a model's rows get its family,
+    training seed and the member name ``family #seed``; ``dp`` is shown as :data:`DP_LABEL`;
+    ``beta`` (and ``mismatch_seed``, NaN for policies shared by the draws) in front."""
+    frame = rows.drop(columns=[c for c in ("family", "train_seed") if c in rows.columns])
+    families = {run.model: run.family for run in evaluation.runs}
+    learned = frame["spec"].isin(list(families))
+    frame.loc[learned, "policy"] = frame.loc[learned, "spec"].map(families)
+    frame.loc[frame["spec"] == "dp", "policy"] = _shown_name("dp")
+    frame = assign_training_seeds(frame, {run.model: run.seed for run in evaluation.runs})
+    if with_draws:
+        frame.insert(0, "mismatch_seed", math.nan if evaluation.draw is None
+                     else float(evaluation.draw))
+    frame.insert(0, "beta", beta)
+    return frame
+
+
+# -- training results ----------------------------------------------------------------------------
+
+def sumo_episode_columns(run_dir: Path) -> dict[str, float | str]:
+    """The SUMO episodes of a run by purpose, from ``sumo_episodes`` in its finished.json:
+    ``warmup_episodes`` (training episodes with warm-up actions, of ``warmup_actions``:
+    uniform, teacher or none), ``imitation_episodes`` (the teacher's imitation rollouts) and
+    ``teacher_rollouts`` (the warm start's noisy teacher episodes), both besides the training
+    episodes, and ``sumo_episodes`` (all of them); NaN where the run records nothing."""
+    columns: dict[str, float | str] = {"warmup_episodes": math.nan, "warmup_actions": "",
+                                       "imitation_episodes": math.nan,
+                                       "teacher_rollouts": math.nan, "sumo_episodes": math.nan}
+    try:
+        counts = json.loads((run_dir / "finished.json").read_text()).get("sumo_episodes")
+    except (OSError, ValueError, AttributeError):
+        return columns
+    if not isinstance(counts, dict):
+        return columns
+    for column, key in (("warmup_episodes", "warmup"), ("imitation_episodes", "imitation"),
+                        ("teacher_rollouts", "teacher_rollouts"), ("sumo_episodes", "total")):
+        if isinstance(counts.get(key), int | float):
+            columns[column] = float(counts[key])
+    columns["warmup_actions"] = str(counts.get("warmup_actions", ""))
+    return columns
+
+
+def _column_mean(episodes: pd.DataFrame, column: str) -> float:
+    return float(episodes[column].astype(float).mean()) if column in episodes else math.nan
+
+
+def overridden_share(episodes: pd.DataFrame, steps_per_episode: int) -> float:
+    """Share of training steps whose action the safety fallback overrode (``overridden_steps``
+    per episode); NaN if the run records none."""
+    if "overridden_steps" not in episodes or not len(episodes):
+        return math.nan
+    return float(episodes["overridden_steps"].sum()) / (len(episodes) * steps_per_episode)
+
+
+def training_row(run: StudyRun, beta: float, episodes: pd.DataFrame, seconds: float,
+                 steps_per_episode: int) -> dict:
+    """One row of ``training.csv``: the run, its episodes and the SUMO episodes outside them,
+    wall times (s), the teacher's imitation error and the shares of training episodes worse
+    than UE and of steps overridden (``steps_per_episode``: the scenario's intervals)."""
+    teacher_file = run.directory / "teacher.json"
+    try:
+        mse = json.loads(teacher_file.read_text()).get("imitation_mse") \
+            if teacher_file.is_file() else None
+    except (OSError, ValueError):
+        mse = None
+    row: dict[str, object] = {"beta": beta}
+    if run.draw is not None or run.config.mismatch is not None:
+        row["mismatch_seed"] = run.draw if run.draw is not None else "shared"
+    row.update({
+        "run": run.family, "train_seed": run.seed, "episodes": len(episodes),
+        **sumo_episode_columns(run.directory), "seconds": seconds,
+        "wall_s_per_episode": _column_mean(episodes, "wall_seconds"),
+        "teacher_mse": mse, "share_worse_than_ue": _column_mean(episodes, "worse_than_ue"),
+        "share_overridden_steps": overridden_share(episodes, steps_per_episode)})
+    return row
+
+
+# -- the report ----------------------------------------------------------------------------------
+
+
+def study_summaries(episodes: pd.DataFrame, with_draws: bool) -> tuple[pd.DataFrame,
+                                                                        pd.DataFrame]:
+    """(per family, per training seed) summaries with the paired difference to pre-DSO.
+
+    With draws the family table has the group column ``draw``: one block per mismatch draw
+    and one ``pooled`` over the draws (each draw against its own pre-DSO).
+    """
+    groups = ["beta", "mismatch_seed"] if with_draws else ["beta"]
+    options = {"reference": "ue", "paired_with": PAIRED_WITH}
+    members = summarise_policies(episodes, group_by=groups, **options)
+    families = summarise_policies(episodes, group_by=groups, by_family=True, **options)
+    if not with_draws:
+        return families, members
+    pooled = summarise_policies(episodes, group_by=["beta"], by_family=True,
+                                pool_over=["mismatch_seed"], **options)
+    per_draw = families.rename(columns={"mismatch_seed": "draw"})
+    per_draw["draw"] = per_draw["draw"].astype(int).astype(str)
+    pooled.insert(1, "draw", "pooled")
+    combined = pd.concat([per_draw, pooled], ignore_index=True)
+    combined.attrs = dict(families.attrs)
+    return combined, members
+
+
+def half_width_lines(summary: pd.DataFrame, target: float, rule: tuple[str, float],
+                     network: str) -> list[str]:
+    """Per group, the widest half-width of the paired interval vs pre-DSO (and whose)."""
+    shown = summary[(summary["policy"] != PAIRED_WITH) & summary["diff_ci_low_veh_h"].notna()]
+    if shown.empty:
+        return []
+    groups = list(summary.columns[: list(summary.columns).index("policy")])
+    lines = [f"Widest half-width of the 95 % interval of Δ vs {PAIRED_WITH} (the rule: at most "
+             f"{target:g} veh·h on {rule[0]} at beta {rule[1]:g}):", ""]
+    for key, rows in shown.groupby(groups, sort=False):
+        key = key if isinstance(key, tuple) else (key,)
+        half = (rows["diff_ci_high_veh_h"] - rows["diff_ci_low_veh_h"]) / 2
+        widest = rows.loc[half.idxmax(), "policy"]
+        label = ", ".join(f"{g} = {v}" for g, v in zip(groups, key, strict=True))
+        ruled = network == rule[0] and math.isclose(float(key[0]), rule[1])
+        verdict = ("" if not ruled else
+                   " — within the rule" if half.max() <= target else " — **misses the rule**")
+        lines.append(f"- {label} (n = {int(rows['n_pairs'].max())}): {half.max():.2f} veh·h "
+                     f"({widest}){verdict}")
+    return lines + [""]
+
+
+def training_markdown(training: pd.DataFrame) -> str:
+    """The training table: 3 decimals, the imitation MSE (action units squared) in e-notation."""
+    shown = training.round(3)
+    if "teacher_mse" in shown.columns:
+        shown["teacher_mse"] = [f"{float(v):.1e}" if v is not None and not pd.isna(v) else "nan"
+                                for v in training["teacher_mse"]]
+    return shown.to_markdown(index=False)
+
+
+def fallback_table(training: pd.DataFrame, runs: list[StudyRun]) -> str:
+    """Markdown: per comparison, the safety-fallback run beside its twin without the fallback
+    (same sigma and training seed): shares of training episodes worse than UE, and of training
+    steps overridden."""
+    keys = [c for c in ("beta", "mismatch_seed") if c in training.columns]
+    rows = []
+    for run in (r for r in runs if r.twin is not None):
+        def share(family: str, run: StudyRun = run) -> pd.Series:
+            match = training[(training["run"] == family) & (training["train_seed"] == run.seed)
+                             & (training["beta"] == run.config.beta)]
+            if "mismatch_seed" in training.columns:
+                match = match[match["mismatch_seed"] == run.draw]
+            return match.iloc[0] if len(match) else pd.Series(dtype=object)
+
+        on, off = share(run.family), share(str(run.twin))
+        rows.append([*(str(on.get(k, "")) for k in keys), str(run.twin), str(run.seed),
+                     f"{float(off.get('share_worse_than_ue', math.nan)):.3f}",
+                     f"{float(on.get('share_worse_than_ue', math.nan)):.3f}",
+                     f"{float(on.get('share_overridden_steps', math.nan)):.3f}"])
+    if not rows:
+        return "No safety-fallback run in this budget.\n"
+    distance = next(r.config.fallback_distance for r in runs if r.twin is not None)
+    head = [*keys, "run", "training seed", "worse than UE, fallback off",
+            f"worse than UE, fallback on (distance {distance:g})", "overridden steps, on"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---:|" * len(head)]
+    lines += ["| " + " | ".join(cells) + " |" for cells in rows]
+    return "\n".join(lines) + "\n"
+
+
+def mean_curves(curves: dict[str, list[pd.DataFrame]]) -> dict[str, pd.DataFrame]:
+    """Per family (and beta, draw) the training curve averaged over its training seeds per
+    episode index."""
+    averaged = {}
+    for name, tables in curves.items():
+        columns = [c for c in ("ttt", "return") if all(c in t for t in tables)]
+        stacked = pd.concat([t[["episode", *columns]] for t in tables])
+        averaged[name] = stacked.groupby("episode", as_index=False)[columns].mean()
+    return averaged
 
 
 def _report(network: str, budget: Budget, out: Path, episodes: pd.DataFrame,
-            curves: dict[str, pd.DataFrame], training: pd.DataFrame,
-            timings: dict[str, float]) -> Path:
-    summary = summarise_policies(episodes, reference="ue", group_by=["beta"])
+            curves: dict[str, list[pd.DataFrame]], training: pd.DataFrame,
+            runs: list[StudyRun], timings: dict[str, float]) -> Path:
+    with_draws = MISMATCH[network] is not None
+    families, members = study_summaries(episodes, with_draws)
     title = f"{network}, budget {budget.name}: TTT on common random demand"
-    write_summary(summary, out, title)
+    write_summary(families, out, title)
+    atomic_write_text(out / "summary_seeds.csv", members.to_csv(index=False, lineterminator="\n"))
     write_episodes_csv(episodes, out / "episodes.csv")
     atomic_write_text(out / "training.csv", training.to_csv(index=False))
-    plot_ttt_distribution(episodes, out / "ttt.png", title, group_by=["beta"])
-    plot_training_curves(curves, out / "training.png", f"{network}: training episodes")
+    groups = ["beta", "mismatch_seed"] if with_draws else ["beta"]
+    by_family = episodes.assign(policy=episodes["family"])
+    plot_ttt_distribution(by_family, out / "ttt.png", title, group_by=groups)
+    plot_paired_differences(families, out / "paired_differences.png",
+                            f"{network}: TTT − TTT({PAIRED_WITH}) per demand seed, mean and "
+                            "95 % interval")
+    plot_training_curves(mean_curves(curves), out / "training.png",
+                         f"{network}: training episodes (mean over training seeds)")
     betas = sorted(episodes["beta"].unique())
     shown_beta = betas[len(betas) // 2]  # the middle beta (0.1 in the paper's settings)
-    plot_policy_evolution(mean_first_path_ratio(episodes[episodes["beta"] == shown_beta]),
-                          out / "policy_evolution.png",
-                          f"{network}, beta={shown_beta:g}: share of the first path",
+    shown = by_family[by_family["beta"] == shown_beta]
+    if with_draws:
+        shown = shown[shown["mismatch_seed"] == shown["mismatch_seed"].min()]
+    plot_policy_evolution(mean_first_path_ratio(shown), out / "policy_evolution.png",
+                          f"{network}, beta={shown_beta:g}: share of the first path (mean over "
+                          "episodes and training seeds)",
                           interval_s=resolve_scenario(network).timing.interval)
     eval_rows = episodes.groupby("beta")["wall_seconds"].mean()
+    known = [v for v in timings.values() if not math.isnan(v)]
     lines = [f"# Reproduction: {network}, budget `{budget.name}`", "",
-             summary_markdown(summary, title), "",
-             "## Training", "", training.round(3).to_markdown(index=False), "",
-             "Mean wall time per evaluation episode (s): "
+             *design_lines(network, budget), "",
+             summary_markdown(families, title),
+             *half_width_lines(families, HALF_WIDTH_TARGET, HALF_WIDTH_AT, network),
+             *reference_lines(network), "",
+             summary_markdown(members, f"{network}: one row per training seed"),
+             "## Training", "", training_markdown(training), "",
+             "SUMO episodes per run: `episodes` training episodes (of which `warmup_episodes` "
+             "with warm-up actions, `warmup_actions`), plus `imitation_episodes` (the teacher's "
+             "imitation of pre-DSO) and `teacher_rollouts` (the warm start's noisy teacher "
+             "episodes, into the replay buffer) before them; `sumo_episodes` is the total. "
+             "`share_worse_than_ue`: training episodes with TTT above UE's on the same demand "
+             "seed; `share_overridden_steps`: training steps where the safety fallback "
+             "executed the teacher's action. `seconds`: nan for a run finished earlier.", "",
+             "### Safety fallback", "", fallback_table(training, runs),
+             "Mean wall time per evaluation episode and worker (s): "
              + ", ".join(f"beta={b:g}: {s:.2f}" for b, s in eval_rows.items()), "",
              "## Stage timings (s)", "",
-             *(f"- {k}: {v:.1f}" for k, v in timings.items()), "",
-             "Figures: `ttt.png`, `training.png`, `policy_evolution.png`.", "",
+             *(f"- {k}: {v:.1f}" for k, v in timings.items()),
+             f"- total of the stages run now: {sum(known):.1f}", "",
+             "Figures: `ttt.png`, `paired_differences.png`, `training.png`, "
+             "`policy_evolution.png`.", "",
              "Budget: " + json.dumps({k: v for k, v in asdict(budget).items()
-                                      if k != "teacher"})]
+                                      if k not in ("teacher", "warm_start")}, default=str)]
     report = out / "report.md"
     atomic_write_text(report, "\n".join(lines) + "\n")
     return report
+
+
+def design_lines(network: str, budget: Budget) -> list[str]:
+    """The study's design in a few lines (what is compared on what)."""
+    counts = budget.eval_episodes[network]
+    per_beta = (f"{counts}" if isinstance(counts, int)
+                else ", ".join(f"{n} at beta {b:g}" for b, n in counts.items()))
+    lines = [f"Training: {budget.train_episodes[network]} episodes per run, training seeds "
+             f"{', '.join(map(str, budget.train_seeds))} for every learner (seed s: demand "
+             "seeds s, s + 1, ...). Evaluation: every policy on the same demand seeds "
+             f"{EvaluationConfig.seed}.. ({per_beta} episodes per policy)."]
+    if MISMATCH[network] is not None:
+        low, high = MISMATCH[network]
+        lines.append(f"CTM mismatch ±{low:.0%}–{high:.0%}, draws (mismatch seeds) "
+                     f"{', '.join(map(str, budget.mismatch_seeds))}: the teacher, pre-DSO and "
+                     "DSO of a draw share its CTM; UE, so-sumo, SAC and PPO use no CTM and are "
+                     "shared by the draws.")
+    return lines
+
+
+def reference_lines(network: str) -> list[str]:
+    notes = {"dso": "dso: SO on the CTM with the episode's realised demand (an oracle)",
+             "so-sumo": "so-sumo: SO solved in SUMO itself with mean demand (pre-DSO with a "
+                        "perfect model)",
+             "dp": f"{DP_LABEL}: the DP stochastic optimum of a point-queue model, reading "
+                   "SUMO's true bottleneck queue every interval (a reference, not deployable)"}
+    shown = [notes[r] for r in references(network) if r in notes]
+    return ["References: " + "; ".join(shown) + "."] if shown else []
+
+
+__all__ = ["BUDGETS", "Budget", "MISMATCH", "StudyEvaluation", "StudyRun", "plan_evaluations",
+           "plan_runs", "reproduce"]

@@ -25,13 +25,13 @@ from transrl_sumo.evaluation.episode_log import (
     episode_keys,
     read_episode_log,
 )
-from transrl_sumo.evaluation.metrics import summarise_policies
+from transrl_sumo.evaluation.metrics import assign_training_seeds, summarise_policies
 from transrl_sumo.evaluation.plots import plot_policy_evolution, plot_ttt_distribution
 from transrl_sumo.evaluation.tables import write_summary
 from transrl_sumo.io import atomic_write_text, check_output_dir
 from transrl_sumo.policies import AssignmentContext
 from transrl_sumo.policies.rollout import run_episode
-from transrl_sumo.rl.learned import check_policy_spec, policy_from_spec
+from transrl_sumo.rl.learned import check_policy_spec, policy_from_spec, read_model_config
 from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
 from transrl_sumo.settings import (
     MAX_EPISODES,
@@ -173,9 +173,35 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
                 rows[i] = row
                 if progress is not None:
                     progress(len(rows))
-    episodes = pd.DataFrame([rows[i] for i in range(len(tasks))])
+    episodes = distinct_model_names(pd.DataFrame([rows[i] for i in range(len(tasks))]))
     write_results(scenario.name, episodes, out_dir, config, scenario.timing.interval)
     return episodes
+
+
+def _train_seed(spec: str) -> int | None:
+    """The training seed in a model's config.json (None if it names none)."""
+    seed = read_model_config(Path(spec).parent / "config.json")[0]["train"].get("seed")
+    return seed if isinstance(seed, int) else None
+
+
+def distinct_model_names(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Policies of different specifications that share a name (e.g. the training seeds of one
+    learner, all labelled ``transrl(sigma=0.1)``) made distinct: a model becomes
+    ``label #seed`` (:func:`~transrl_sumo.evaluation.metrics.member_name`, the seed from its
+    config.json; columns ``family`` and ``train_seed`` added), any other, or a model whose
+    name still repeats, is named by its specification. Unique names are kept."""
+    specs = episodes.groupby("policy", sort=False)["spec"].unique()
+    shared = [str(spec) for many in specs if len(many) > 1 for spec in many]
+    if not shared:
+        return episodes
+    seeds = {spec: seed for spec in shared
+             if spec.endswith(".zip") and (seed := _train_seed(spec)) is not None}
+    named = assign_training_seeds(episodes, seeds)
+    counts = named.groupby("policy")["spec"].nunique()
+    again = named["spec"].isin(shared) & named["policy"].isin(counts[counts > 1].index)
+    named.loc[again, "policy"] = named.loc[again, "spec"]
+    named.loc[again, "family"] = named.loc[again, "spec"]
+    return named
 
 
 def write_episodes_csv(episodes: pd.DataFrame, path: Path) -> None:

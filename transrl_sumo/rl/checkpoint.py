@@ -6,7 +6,8 @@ Layout under ``<run>/checkpoints/``::
     episodes-000004/          the state after 4 training episodes
         model.zip             SB3 model: weights, optimisers, counters (num_timesteps, ...)
         replay_buffer.pkl     off-policy learners (SAC, TransRL) only
-        reward_baselines.json every worker's running arrival means (RewardBaseline.state_dict)
+        reward.json           the run's stationary reward baseline Fbar and scale N
+                              (policies.reward_reference.RewardReference.as_record)
         rng.pkl               torch, numpy (global), python ``random`` and action-space RNGs
         episodes.csv          the training episodes so far, one row each
         state.json            episodes, timesteps, and the size and SHA-256 of every file above
@@ -43,7 +44,7 @@ LATEST = "latest"
 STATE = "state.json"
 MODEL = "model.zip"
 REPLAY_BUFFER = "replay_buffer.pkl"
-REWARD_BASELINES = "reward_baselines.json"
+REWARD = "reward.json"
 RNG = "rng.pkl"
 EPISODES = "episodes.csv"
 _NAME = re.compile(r"episodes-(\d{6,})")
@@ -83,8 +84,9 @@ class Checkpoint:
                                         f"{self.episodes} episodes")
         return rows
 
-    def reward_baselines(self) -> list[dict]:
-        return json.loads((self.directory / REWARD_BASELINES).read_text())
+    def reward(self) -> dict:
+        """The run's reward record (Fbar, N and their origin) the model was trained with."""
+        return json.loads((self.directory / REWARD).read_text())
 
     def rng_state(self) -> dict:
         return pickle.loads((self.directory / RNG).read_bytes())
@@ -157,8 +159,7 @@ class CheckpointStore:
     def clear(self) -> None:
         shutil.rmtree(self.root, ignore_errors=True)
 
-    def write(self, model: Any, episodes: int, reward_baselines: list[dict],
-              rows: list[dict]) -> Checkpoint:
+    def write(self, model: Any, episodes: int, reward: dict, rows: list[dict]) -> Checkpoint:
         """Write and commit the checkpoint after ``episodes`` episodes (see module docstring).
 
         ``model`` must be at a consistent point (all workers between episodes; PPO between
@@ -174,7 +175,7 @@ class CheckpointStore:
         parts = {MODEL: _model_bytes(model)}
         if getattr(model, "replay_buffer", None) is not None:
             parts[REPLAY_BUFFER] = _replay_buffer_bytes(model)
-        parts[REWARD_BASELINES] = json.dumps(reward_baselines).encode()
+        parts[REWARD] = json.dumps(reward).encode()
         parts[RNG] = pickle.dumps(capture_rng(model))
         parts[EPISODES] = pd.DataFrame(rows).to_csv(index=False).encode()
         for part, data in parts.items():

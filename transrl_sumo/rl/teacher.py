@@ -3,23 +3,40 @@
 States come from the SUMO environment: rollouts of the model policy tau itself, plus perturbed
 rollouts in which the executed action is tau(s) plus Gaussian noise (clipped to the box) so
 that mu is also defined off tau's own trajectory. The label of every visited state is always
-tau(s), mapped into the action space by the inverse stick-breaking map. mu is fitted by mean
-squared error (Adam, full-batch epochs) and the final training MSE is reported.
+tau(s), mapped into the action space by the inverse stick-breaking map.
+
+**Fit.** In the teacher's own pre-squash space: the logit z(s) of mu (twice the teacher's
+pre-squash mean) is fitted to the logit of the label clipped to [e, 1 - e] of the box
+(:data:`~transrl_sumo.rl.transrl.policies.MEAN_EDGE`) by mean squared error, full batch, with
+L-BFGS, on features standardised by their mean and SD over the imitation states. (Measured on
+two-route: Adam on the action-unit MSE stalled at a largest error of 0.02 over 3000 epochs, the
+sigmoid's flat ends and ReLU kinks that gradient steps hardly move; this fit reaches the label
+up to the clip, 0.002, in under a second.) The training MSE and largest error, in action units
+against the unclipped labels, are reported.
+
+**Inputs.** An open-loop model policy (pre-DSO, UE, SO-SUMO, constant ratios: its action
+depends on the interval only) is imitated from the time feature ``t / intervals``
+(observation 0, :class:`~transrl_sumo.sumo.env.RoutingEnv`) alone; any other from the whole
+observation. With the whole observation, mu generalised badly to unseen demand (measured on
+two-route: largest error 0.17 on an evaluation episode for 0.02 on the imitation states), and
+nothing in an open-loop policy's action depends on the traffic features.
+
+The imitation episodes have the dedicated demand seeds :data:`IMITATION_SEED0` + i, disjoint
+from the training seeds (0, 1, ...), the evaluation seeds (1000, ...) and the reward
+baseline's reference seeds (2e9, ...). The teacher network is the policy's
+(:class:`~transrl_sumo.rl.transrl.policies.GaussianTeacher`); this module only fits it.
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch as th
 
-from transrl_sumo.io import atomic_path, atomic_write_text
-from transrl_sumo.policies.base import RoutingPolicy
-from transrl_sumo.rl.transrl.policies import GaussianTeacher
+from transrl_sumo.policies import ConstantPolicy, OpenLoopPolicy, RoutingPolicy
+from transrl_sumo.rl.transrl.policies import MEAN_EDGE, SIGMA_KINDS, GaussianTeacher
 from transrl_sumo.settings import seed_setting, setting, validate
 from transrl_sumo.sumo.env import RoutingEnv
 
@@ -27,13 +44,24 @@ from transrl_sumo.sumo.env import RoutingEnv
 MAX_ROLLOUTS = 1_000
 #: Largest hidden layer of mu, and most layers.
 MAX_LAYER_SIZE, MAX_LAYERS = 4096, 16
+#: Demand seed of the first imitation episode (then +1 per episode).
+IMITATION_SEED0 = 1_900_000_000
+#: The observation's time feature t / intervals (RoutingEnv's layout).
+TIME_FEATURE = 0
 
 
 def sigma_setting() -> Any:
     """TransRL's unreliability parameter sigma: 0.1 by default, in (0, 1]."""
-    return setting(0.1, help="TransRL unreliability parameter: variance on the teacher's "
-                   "covariance diagonal", low=0.0, low_open=True, high=1.0,
-                   why="a variance on [0, 1] actions; 0.2 is already nearly flat")
+    return setting(0.1, help="TransRL unreliability parameter: the teacher's variance (or SD, "
+                   "--sigma-kind sd) of the ratio at the box centre", low=0.0, low_open=True,
+                   high=1.0, why="a variance on [0, 1] ratios; 0.2 is already nearly flat")
+
+
+def sigma_kind_setting() -> Any:
+    """How sigma is read: ``variance`` (the paper's Sigma = diag(sigma)) or ``sd``."""
+    return setting("variance", help="sigma is the teacher's ratio variance at the box centre "
+                   "(the paper's Sigma = diag(sigma)) or its standard deviation",
+                   choices=SIGMA_KINDS)
 
 
 def layer_sizes_problem(value: Any) -> str | None:
@@ -48,18 +76,17 @@ def layer_sizes_problem(value: Any) -> str | None:
 
 @dataclass(frozen=True)
 class TeacherConfig:
-    """Imitation settings.
+    """Imitation settings (sigma is not one: it belongs to the TransRL policy).
 
     Attributes:
-        sigma: the unreliability parameter (teacher covariance diagonal).
         rollouts: episodes following the model policy exactly.
         perturbed_rollouts: episodes executing the model action plus noise.
         noise: standard deviation of that noise, in action units.
-        epochs: full-batch Adam epochs; lr: learning rate; net_arch: hidden sizes of mu.
-        seed: seeds the episodes (seed, seed+1, ...), the noise and the network.
+        epochs: L-BFGS iterations at most; lr: its step size; net_arch: hidden sizes of mu.
+        seed: seeds the perturbation noise and mu's initial weights (training runs pass their
+            seed); the episodes' demand seeds are :data:`IMITATION_SEED0` + i.
     """
 
-    sigma: float = sigma_setting()
     rollouts: int = setting(2, help="imitation episodes following the model policy exactly",
                             low=1, high=MAX_ROLLOUTS)
     perturbed_rollouts: int = setting(
@@ -67,24 +94,42 @@ class TeacherConfig:
         high=MAX_ROLLOUTS)
     noise: float = setting(0.15, help="SD of the perturbation noise, action units (box [0, 1])",
                            low=0.0, high=1.0)
-    epochs: int = setting(2000, help="full-batch Adam epochs of the imitation fit", low=1,
+    epochs: int = setting(500, help="L-BFGS iterations of the imitation fit at most", low=1,
                           high=1_000_000)
-    lr: float = setting(3e-3, help="Adam learning rate of the imitation fit", low=0.0,
+    lr: float = setting(1.0, help="L-BFGS step size of the imitation fit", low=0.0,
                         low_open=True, high=1.0)
     net_arch: tuple[int, ...] = setting((64, 64), help="hidden layer sizes of mu",
                                         check=layer_sizes_problem)
-    seed: int = seed_setting(0, help="seeds the imitation episodes, the noise and the network")
+    seed: int = seed_setting(0, help="seeds the perturbation noise and mu's initial weights")
 
     def __post_init__(self) -> None:
         validate(self)
 
+    @property
+    def episodes(self) -> int:
+        """SUMO episodes of the imitation."""
+        return self.rollouts + self.perturbed_rollouts
+
 
 @dataclass(frozen=True)
 class ImitationData:
-    """Visited observations and the model policy's actions there."""
+    """Visited observations and the model policy's actions there (action units)."""
 
     observations: np.ndarray
     actions: np.ndarray
+
+
+@dataclass(frozen=True)
+class ImitationFit:
+    """How well mu imitates the model policy on the imitation states (action units)."""
+
+    mse: float
+    max_error: float
+
+
+def imitation_seeds(config: TeacherConfig) -> list[int]:
+    """Demand seeds of the imitation episodes, exact ones first."""
+    return [IMITATION_SEED0 + i for i in range(config.episodes)]
 
 
 def collect_imitation_data(env: RoutingEnv, policy: RoutingPolicy,
@@ -92,10 +137,9 @@ def collect_imitation_data(env: RoutingEnv, policy: RoutingPolicy,
     """Roll out ``policy`` (and perturbed versions) in ``env``; label states with tau(s)."""
     rng = np.random.default_rng(config.seed)
     observations, actions = [], []
-    total = config.rollouts + config.perturbed_rollouts
-    for episode in range(total):
+    for episode, seed in enumerate(imitation_seeds(config)):
         perturbed = episode >= config.rollouts
-        obs, info = env.reset(seed=config.seed + episode)
+        obs, info = env.reset(seed=seed)
         policy.reset(env.scenario, info)
         done, interval = False, 0
         while not done:
@@ -112,46 +156,49 @@ def collect_imitation_data(env: RoutingEnv, policy: RoutingPolicy,
                          np.array(actions, dtype=np.float32))
 
 
-def fit_teacher(data: ImitationData, action_low: np.ndarray, action_high: np.ndarray,
-                config: TeacherConfig) -> tuple[GaussianTeacher, float]:
-    """Fit mu(s) by MSE; returns the teacher and its final training MSE (action units^2)."""
-    th.manual_seed(config.seed)
-    teacher = GaussianTeacher(data.observations.shape[1], action_low, action_high,
-                              sigma=config.sigma, net_arch=config.net_arch)
+def teacher_inputs(policy: RoutingPolicy) -> tuple[int, ...] | None:
+    """The observation features mu reads: the time feature for an open-loop model policy,
+    else all (None)."""
+    return (TIME_FEATURE,) if isinstance(policy, (OpenLoopPolicy, ConstantPolicy)) else None
+
+
+def new_teacher(obs_dim: int, action_low: np.ndarray, action_high: np.ndarray, sigma: float,
+                sigma_kind: str, config: TeacherConfig,
+                inputs: tuple[int, ...] | None = None) -> GaussianTeacher:
+    """An unfitted teacher, its weights drawn from ``config.seed`` (torch's global generator
+    is left as it was)."""
+    with th.random.fork_rng(devices=[]):
+        th.manual_seed(config.seed)
+        return GaussianTeacher(obs_dim, action_low, action_high, sigma=sigma,
+                               sigma_kind=sigma_kind, net_arch=config.net_arch, inputs=inputs)
+
+
+def fit_teacher(teacher: GaussianTeacher, data: ImitationData,
+                config: TeacherConfig) -> ImitationFit:
+    """Fit ``teacher`` to the labels (module docstring; in place, deterministic); freeze it."""
     obs = th.as_tensor(data.observations)
     target = th.as_tensor(data.actions)
-    optimizer = th.optim.Adam(teacher.mu_net.parameters(), lr=config.lr)
-    for _ in range(config.epochs):
-        optimizer.zero_grad()
-        loss = th.mean((teacher.mean(obs) - target) ** 2)
-        loss.backward()
-        optimizer.step()
     with th.no_grad():
-        mse = float(th.mean((teacher.mean(obs) - target) ** 2))
+        features = obs.index_select(-1, teacher.input_index)
+        teacher.input_shift.copy_(features.mean(0))
+        scale = features.std(0, unbiased=False)
+        teacher.input_scale.copy_(th.where(scale > 1e-6, scale, th.ones_like(scale)))
+        label01 = (target - teacher.low) / (teacher.high - teacher.low)
+        target_logit = th.logit(label01.clamp(MEAN_EDGE, 1.0 - MEAN_EDGE))
+    teacher.requires_grad_(True)
+    optimizer = th.optim.LBFGS(teacher.mu_net.parameters(), lr=config.lr,
+                               max_iter=config.epochs, history_size=100,
+                               line_search_fn="strong_wolfe", tolerance_grad=1e-12,
+                               tolerance_change=1e-15)
+
+    def closure() -> th.Tensor:
+        optimizer.zero_grad()
+        loss = th.mean((teacher.logit(obs) - target_logit) ** 2)
+        loss.backward()
+        return loss
+
+    optimizer.step(closure)
     teacher.requires_grad_(False)
-    return teacher, mse
-
-
-def save_teacher(teacher: GaussianTeacher, path: Path, mse: float, config: TeacherConfig,
-                 source: str) -> None:
-    """Save weights (``path``) and a JSON description next to it (``path`` + ``.json``)."""
-    path = Path(path)
-    with atomic_path(path, suffix=path.suffix) as tmp:
-        th.save(teacher.state_dict(), tmp)
-    atomic_write_text(path.with_suffix(".json"), json.dumps({
-        "source_policy": source, "imitation_mse": mse, "config": asdict(config),
-        "obs_dim": teacher.obs_dim, "action_low": teacher.low.tolist(),
-        "action_high": teacher.high.tolist()}, indent=2))
-
-
-def load_teacher(path: Path) -> GaussianTeacher:
-    """Inverse of :func:`save_teacher`."""
-    path = Path(path)
-    meta = json.loads(path.with_suffix(".json").read_text())
-    config = meta["config"]
-    teacher = GaussianTeacher(meta["obs_dim"], np.array(meta["action_low"]),
-                              np.array(meta["action_high"]), sigma=config["sigma"],
-                              net_arch=tuple(config["net_arch"]))
-    teacher.load_state_dict(th.load(path, weights_only=True))
-    teacher.requires_grad_(False)
-    return teacher
+    with th.no_grad():
+        error = teacher.mean(obs) - target
+    return ImitationFit(mse=float(th.mean(error**2)), max_error=float(error.abs().max()))

@@ -6,15 +6,25 @@
   algorithm's hyperparameters. ``resume=True`` refuses, in one line and before anything is
   written, a configuration that differs from it in anything but the episode target and the
   bookkeeping settings (:data:`RESUMABLE_CHANGES`);
-* ``teacher.pt`` / ``teacher.json`` — TransRL's teacher with its imitation MSE;
+* ``teacher.json`` — a report of the teacher (imitation error; it lives in TransRL's model)
+  and of the warm start, and ``initial_model.zip``, the warm-started model before its first
+  RL update (:mod:`transrl_sumo.rl.warm_start`);
 * ``episodes.csv`` — one row per training episode: episode, seed, return, ttt (veh·s), arrived,
-  vehicles, wall_seconds; after training, ``ue_ttt`` and ``worse_than_ue`` (the episode's TTT
-  above the no-control UE's on the same demand and SUMO seed: training-time reliability);
-* ``model.zip``, ``reward_baseline.json`` (the env-owned running means, one per worker);
+  vehicles, wall_seconds, overridden_steps (steps where the safety fallback executed the
+  teacher's action, :mod:`transrl_sumo.rl.fallback`; 0 without it); after training,
+  ``ue_ttt`` and ``worse_than_ue`` (the episode's TTT above the no-control UE's on the same
+  demand and SUMO seed: training-time reliability);
+* ``model.zip``, ``reward_baseline.json`` (the run's reward: the stationary baseline Fbar and
+  the scale N, also in config.json under ``reward`` and in every checkpoint);
 * ``finished.json`` — written last: the run is complete for its config.json. Resuming a finished
   run with the same configuration returns its table at once (``reproduce`` relies on it);
 * ``checkpoints/`` — the last checkpoint, one atomic unit (:mod:`transrl_sumo.rl.checkpoint`):
-  model, replay buffer, reward baselines, episodes so far, progress and RNG states.
+  model, replay buffer, reward baseline, episodes so far, progress and RNG states.
+
+**Reward.** Before learning, the run's Fbar is estimated from reference rollouts
+(:mod:`transrl_sumo.policies.reward_reference`) and given to every worker in its EnvConfig, so
+all workers and all transitions share one reward definition; a continued run keeps its
+checkpoint's.
 
 **Rounds.** Every episode has exactly ``scenario.timing.intervals`` steps, so SB3's lockstep
 workers all finish their episodes at the same step. A *round* is ``n_envs`` episodes (one per
@@ -29,8 +39,8 @@ at or after every multiple of E episodes, and at the end of training. E.g. n_env
 
 **Exact resume.** Row k has episode seed ``seed + k``
 (:class:`~transrl_sumo.rl.vec_env.SeedSchedule`), and the checkpoint holds everything the
-continuation depends on (model with optimisers and counters, replay buffer, per-worker reward
-baselines, torch / numpy / python / action-space RNG states), restored after SB3's re-seeding
+continuation depends on (model with optimisers and counters, replay buffer, the reward
+baseline, torch / numpy / python / action-space RNG states), restored after SB3's re-seeding
 on load. A resumed run, and a run recovered from a dead
 SUMO worker, therefore produce exactly the rows and the model of an uninterrupted one.
 
@@ -62,7 +72,7 @@ import threading
 import time
 import zipfile
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -70,23 +80,40 @@ import numpy as np
 import pandas as pd
 from stable_baselines3.common.callbacks import BaseCallback
 
-from transrl_sumo.assignment import mismatch_setting, sumo_iterations_setting
+from transrl_sumo.assignment import (
+    mismatch_seed_setting,
+    mismatch_setting,
+    sumo_iterations_setting,
+)
 from transrl_sumo.demand import beta_setting
 from transrl_sumo.errors import SimulationError, UsageError
 from transrl_sumo.io import atomic_path, atomic_write_text, check_output_dir
-from transrl_sumo.policies import POLICY_SPECS, AssignmentContext, make_policy
+from transrl_sumo.policies import POLICY_SPECS
+from transrl_sumo.policies.reward_reference import RewardReference, reward_reference
 from transrl_sumo.policies.ue_reference import ue_ttt_per_seed
+from transrl_sumo.rl import fallback
 from transrl_sumo.rl.baselines import ALGORITHMS, AlgorithmChoice, make_model
-from transrl_sumo.rl.checkpoint import Checkpoint, CheckpointError, CheckpointStore, restore_rng
-from transrl_sumo.rl.teacher import (
-    TeacherConfig,
-    collect_imitation_data,
-    fit_teacher,
-    save_teacher,
-    sigma_setting,
+from transrl_sumo.rl.checkpoint import (
+    REWARD,
+    Checkpoint,
+    CheckpointError,
+    CheckpointStore,
+    restore_rng,
 )
+from transrl_sumo.rl.teacher import TeacherConfig, sigma_kind_setting, sigma_setting
 from transrl_sumo.rl.transrl import DEFAULT_ALPHA
 from transrl_sumo.rl.vec_env import make_vec_env
+from transrl_sumo.rl.warm_start import (
+    INITIAL_MODEL,
+    TEACHER_REPORT,
+    WarmStartConfig,
+    needs_teacher,
+    prepare_teacher,
+    start_from_teacher,
+    sumo_episode_counts,
+    warm_start_setting,
+)
+from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
 from transrl_sumo.settings import (
     MAX_EPISODES,
@@ -96,7 +123,6 @@ from transrl_sumo.settings import (
     setting,
     validate,
 )
-from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +138,7 @@ BOOKKEEPING = frozenset({"checkpoint_episodes", "max_restarts", "torch_threads"}
 CONFIG = "config.json"
 FINISHED = "finished.json"
 #: Everything a run writes into its directory besides ``checkpoints/``.
-RUN_FILES = (CONFIG, "episodes.csv", "teacher.pt", "teacher.json", "model.zip",
+RUN_FILES = (CONFIG, "episodes.csv", TEACHER_REPORT, INITIAL_MODEL, "model.zip",
              "reward_baseline.json", FINISHED)
 
 #: Largest fixed KL temperature: rewards are of order 1 per step, so beyond it the reward is
@@ -150,13 +176,18 @@ class TrainConfig:
         algo: ``transrl``, ``sac`` or ``ppo``.
         episodes: training episodes (all workers together), rounded up to whole rounds of
             n_envs episodes (PPO: rollouts of n_envs * episodes_per_update episodes).
-        sigma: TransRL's unreliability parameter; alpha: its KL temperature (or "auto").
+        sigma: TransRL's unreliability parameter, read as ``sigma_kind`` (the ratio's variance
+            at the box centre, the paper's Sigma = diag(sigma), or its SD:
+            :mod:`transrl_sumo.rl.transrl.policies`); alpha: its KL temperature (or "auto").
         beta: demand variation during training.
         seed: row k (episode k of the run) has episode seed seed + k; also seeds the learner
             and the teacher.
         n_envs: parallel SUMO workers.
-        mismatch: CTM mismatch range of the teacher's pre-DSO model.
+        mismatch, mismatch_seed: CTM mismatch range and draw of the teacher's pre-DSO model
+            (the comparison's: independent of the training seed).
         teacher_policy: the model policy imitated by the teacher.
+        warm_start: ``auto`` (TransRL: on; SAC, PPO: off), ``on`` or ``off``;
+            warm_start_settings: how (:mod:`transrl_sumo.rl.warm_start`).
         checkpoint_episodes: checkpoint at the first round boundary at or after every
             multiple of this many episodes (module docstring).
         ue_check: compare every training episode with UE on the same seed afterwards.
@@ -170,6 +201,7 @@ class TrainConfig:
     episodes: int = setting(50, help="training episodes (all workers together)", low=1,
                             high=MAX_EPISODES)
     sigma: float = sigma_setting()
+    sigma_kind: str = sigma_kind_setting()
     alpha: float | str = setting(DEFAULT_ALPHA, help="TransRL KL temperature, or 'auto' (dual "
                                  "descent on a KL target)", low=0.0, high=MAX_ALPHA,
                                  special=("auto",), parse=parse_alpha, metavar="A|auto",
@@ -181,9 +213,13 @@ class TrainConfig:
     mismatch: tuple[float, float] | None = mismatch_setting(
         "CTM mismatch of the teacher's pre-DSO model: speeds and capacities scaled by "
         "1 +- U[LOW, HIGH]")
+    mismatch_seed: int = mismatch_seed_setting(
+        "seed of the CTM mismatch draw of the teacher's pre-DSO model (the comparison's)")
     teacher_policy: str = setting("pre-dso", help="the model policy imitated by the teacher",
                                   check=teacher_policy_problem)
     teacher: TeacherConfig = field(default_factory=TeacherConfig)
+    warm_start: str = warm_start_setting()
+    warm_start_settings: WarmStartConfig = field(default_factory=WarmStartConfig)
     checkpoint_episodes: int = setting(10, help="checkpoint every this many episodes", low=1,
                                        high=MAX_EPISODES, metavar="EPISODES")
     ue_check: bool = setting(True, help="compare every training episode with UE on the same "
@@ -193,18 +229,29 @@ class TrainConfig:
     max_restarts: int = setting(3, help="restarts after a SUMO worker died", low=0, high=100)
     torch_threads: int = setting(1, help="intra-op threads of the learner", low=1,
                                  high=MAX_WORKERS)
+    fallback_distance: float | None = setting(
+        None, help="safety fallback (TransRL): execute the teacher's action when the learner's "
+        "is farther from it than this (max-norm, action units; rl/fallback.py)", low=0.0,
+        high=1.0, metavar="D")
 
     def __post_init__(self) -> None:
         validate(self)
+        if self.fallback_distance is not None and self.algo != "transrl":
+            raise SettingError(TrainConfig, "fallback_distance", "needs algo transrl (the "
+                               f"trust region is around TransRL's teacher), got {self.algo}")
 
     @property
     def label(self) -> str:
-        """Policy name in tables: ``transrl(sigma=0.1)`` (``,alpha=...`` unless the default),
-        ``sac``, ``ppo``."""
+        """Policy name in tables: ``transrl(sigma=0.1)`` (``sigma_sd=`` for a standard
+        deviation; ``,alpha=...`` unless the default; ``,cold`` without warm start), ``sac``,
+        ``ppo`` (``sac(warm)``, ``ppo(warm)`` with one)."""
         if self.algo != "transrl":
-            return self.algo
+            return f"{self.algo}(warm)" if self.warm_start == "on" else self.algo
+        sigma = "sigma" if self.sigma_kind == "variance" else "sigma_sd"
         alpha = "" if self.alpha == TrainConfig.alpha else f",alpha={self.alpha}"
-        return f"transrl(sigma={self.sigma:g}{alpha})"
+        safe = "" if self.fallback_distance is None else f",fallback={self.fallback_distance:g}"
+        cold = ",cold" if self.warm_start == "off" else ""
+        return f"transrl({sigma}={self.sigma:g}{alpha}{safe}{cold})"
 
 
 
@@ -289,7 +336,8 @@ class EpisodeLog(BaseCallback):
                 "episode": len(self.rows), "seed": int(info["episode_seed"]),
                 "return": float(self._returns[i]), "ttt": float(info["ttt"]),
                 "arrived": int(info["arrived"]), "vehicles": int(info["vehicles"]),
-                "wall_seconds": now - float(self._started[i])})
+                "wall_seconds": now - float(self._started[i]),
+                "overridden_steps": fallback.take_episode_overrides(self.model, i)})
             self._returns[i] = 0.0
             self._started[i] = now
             write_episodes(self.out_dir, self.rows)
@@ -300,23 +348,6 @@ class EpisodeLog(BaseCallback):
 
 def write_episodes(out_dir: Path, rows: list[dict]) -> None:
     atomic_write_text(out_dir / "episodes.csv", pd.DataFrame(rows).to_csv(index=False))
-
-
-def build_teacher(scenario_dir: Path, config: TrainConfig, out_dir: Path) -> Any:
-    """Imitate the model policy in SUMO (in this process) and save the teacher."""
-    scenario = resolve_scenario(scenario_dir)
-    context = AssignmentContext(mismatch=config.mismatch, mismatch_seed=config.seed)
-    policy = make_policy(config.teacher_policy, scenario, context)
-    env = RoutingEnv(scenario, EnvConfig(beta=config.beta))
-    try:
-        teacher_config = replace(config.teacher, sigma=config.sigma, seed=config.seed)
-        data = collect_imitation_data(env, policy, teacher_config)
-    finally:
-        env.close()
-    teacher, mse = fit_teacher(data, env.action_space.low, env.action_space.high,
-                               teacher_config)
-    save_teacher(teacher, out_dir / "teacher.pt", mse, teacher_config, config.teacher_policy)
-    return teacher
 
 
 # -- rounds and checkpoint schedule ------------------------------------------------------------
@@ -365,12 +396,14 @@ def _flatten(record: dict, prefix: str = "") -> dict[str, Any]:
 
 def record_differences(saved: dict, record: dict, allowed: frozenset[str]) -> list[str]:
     """``"field: X there, Y here"`` for every difference outside ``train.<allowed>`` (the
-    derived ``label`` left out)."""
+    derived ``label`` and ``reward`` left out: the reward follows from scenario and beta, and a
+    continued run keeps its checkpoint's)."""
     old, new = _flatten(saved), _flatten(record)
     skip = {f"train.{name}" for name in allowed} | {"label"}
     return [f"{key}: {old.get(key)!r} there, {new.get(key)!r} here"
             for key in sorted(set(old) | set(new))
-            if key not in skip and old.get(key) != new.get(key)]
+            if key not in skip and not key.startswith("reward.")
+            and old.get(key) != new.get(key)]
 
 
 def _read_record(path: Path) -> dict:
@@ -474,12 +507,15 @@ def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
         (out_dir / FINISHED).unlink(missing_ok=True)
     try:
         with _Interrupts() as interrupts:
+            reward = run_reward(scenario, config, checkpoint)  # Fbar before learning
+            record["reward"] = reward.as_record()
             atomic_write_text(out_dir / CONFIG, json.dumps(record, indent=2))
             if checkpoint is None or checkpoint.episodes < target:
-                teacher = (build_teacher(scenario_dir, config, out_dir)
-                           if config.algo == "transrl" and checkpoint is None else None)
+                teacher = (prepare_teacher(scenario_dir, config,  # rl/warm_start.py
+                                           reward.env_config(beta=config.beta))
+                           if needs_teacher(config) and checkpoint is None else None)
                 run = _Run(scenario_dir, config, choice, out_dir, store, target,
-                           scenario.timing.intervals, progress, interrupts)
+                           scenario.timing.intervals, progress, interrupts, reward=reward)
                 checkpoint = run.learn(checkpoint, teacher)
             return _finish(scenario_dir, config, out_dir, checkpoint, record)
     except BaseException:
@@ -518,6 +554,7 @@ class _Run:
     steps_per_episode: int
     progress: Callable[[int], None] | None
     interrupts: _Interrupts
+    reward: RewardReference  # the run's Fbar and N, the same in every worker
 
     def learn(self, checkpoint: Checkpoint | None, teacher: Any) -> Checkpoint:
         """Train up to the target from ``checkpoint`` (None: from the start); returns the final
@@ -548,14 +585,19 @@ class _Run:
         first_round = checkpoint.episodes // config.n_envs if checkpoint else 0
         vec = None
         try:
-            vec = make_vec_env(self.scenario_dir, config.n_envs, EnvConfig(beta=config.beta),
+            vec = make_vec_env(self.scenario_dir, config.n_envs,
+                               self.reward.env_config(beta=config.beta),
                                seed=config.seed, first_round=first_round)
             if checkpoint is None:
                 model = make_model(self.choice, vec, self.steps_per_episode, config.seed,
-                                   teacher, tensorboard_log=str(self.out_dir / "tensorboard"))
+                                   teacher.teacher if teacher else None,
+                                   tensorboard_log=str(self.out_dir / "tensorboard"))
+                if teacher is not None:  # warm start, teacher.json: rl/warm_start.py
+                    start_from_teacher(model, teacher, config, self.out_dir)
                 rows: list[dict] = []
             else:
                 model, rows = _restore(checkpoint, vec, config.algo)
+            fallback.enable(model, config.fallback_distance)  # rl/fallback.py
             saved = [checkpoint]
 
             def save() -> Checkpoint:
@@ -563,8 +605,9 @@ class _Run:
                 if model.num_timesteps != episodes * self.steps_per_episode:
                     raise RuntimeError(f"checkpoint after {episodes} episodes at "
                                        f"{model.num_timesteps} timesteps")
-                baselines = vec.env_method("reward_baseline_state")  # fails if a worker died
-                saved[0] = self.store.write(model, episodes, baselines, rows)
+                check_worker_rewards(vec.env_method("reward_definition"),  # fails if a
+                                     self.reward)                          # worker died
+                saved[0] = self.store.write(model, episodes, self.reward.as_record(), rows)
                 return saved[0]
 
             def at_boundary(episodes: int) -> None:
@@ -598,26 +641,51 @@ _LOAD_ERRORS = (ValueError, KeyError, TypeError, AttributeError, RuntimeError, E
 
 
 def _restore(checkpoint: Checkpoint, vec: Any, algo: str) -> tuple[Any, list[dict]]:
-    """The model (with replay buffer and RNG states) and rows of ``checkpoint``; the workers'
-    reward baselines are put back."""
+    """The model (with replay buffer and RNG states) and rows of ``checkpoint`` (its reward
+    baseline is the run's: :func:`run_reward`)."""
     try:
         model = ALGORITHMS[algo].load(checkpoint.model_path, env=vec, device="cpu")
         if checkpoint.replay_buffer_path is not None:
             model.load_replay_buffer(checkpoint.replay_buffer_path)
         rng = checkpoint.rng_state()
-        baselines = checkpoint.reward_baselines()
         rows = checkpoint.rows()
     except _LOAD_ERRORS as exc:
         raise CheckpointError(checkpoint.directory, f"cannot be loaded ({type(exc).__name__}: "
                                                     f"{' '.join(str(exc).split())[:80]})") \
             from None
-    if model.num_timesteps != checkpoint.timesteps or len(baselines) != vec.num_envs:
-        raise CheckpointError(checkpoint.directory, "model or reward baselines do not match "
-                                                    "state.json")
-    for i, state in enumerate(baselines):
-        vec.env_method("load_reward_baseline", state, indices=[i])
+    if model.num_timesteps != checkpoint.timesteps:
+        raise CheckpointError(checkpoint.directory, "model does not match state.json")
     restore_rng(model, rng)  # after load: SB3 re-seeds every generator there
     return model, rows
+
+
+def run_reward(scenario: Scenario, config: TrainConfig,
+               checkpoint: Checkpoint | None) -> RewardReference:
+    """The run's reward (Fbar and N): estimated from reference rollouts before learning
+    (:func:`~transrl_sumo.policies.reward_reference.reward_reference`, cached), or the
+    checkpoint's when a run continues (it keeps the reward it was trained with).
+
+    Raises:
+        CheckpointError: if the checkpoint has no readable reward record (e.g. it was written
+            before the stationary baseline existed).
+    """
+    if checkpoint is None:
+        return reward_reference(scenario, config.beta)
+    try:
+        return RewardReference.from_record(checkpoint.reward())
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CheckpointError(checkpoint.directory / REWARD,
+                              f"cannot be read ({type(exc).__name__}); a checkpoint needs the "
+                              "run's reward baseline: train into another --out") from None
+
+
+def check_worker_rewards(definitions: list[dict], reward: RewardReference) -> None:
+    """Every worker's :meth:`~transrl_sumo.sumo.env.RoutingEnv.reward_definition` must be the
+    run's Fbar and N (a bug otherwise)."""
+    for i, definition in enumerate(definitions):
+        if definition["baseline"] != list(reward.baseline) or definition["scale"] != reward.scale:
+            raise RuntimeError(f"SUMO worker {i} has another reward baseline or scale than the "
+                               "run")
 
 
 def _finish(scenario_dir: Path, config: TrainConfig, out_dir: Path, checkpoint: Checkpoint,
@@ -625,15 +693,17 @@ def _finish(scenario_dir: Path, config: TrainConfig, out_dir: Path, checkpoint: 
     """The run's outputs from its final checkpoint; ``finished.json`` last."""
     with atomic_path(out_dir / "model.zip", suffix=".zip") as tmp:
         shutil.copyfile(checkpoint.model_path, tmp)
-    atomic_write_text(out_dir / "reward_baseline.json",
-                      json.dumps(checkpoint.reward_baselines()))
+    atomic_write_text(out_dir / "reward_baseline.json", json.dumps(checkpoint.reward()))
     episodes = pd.DataFrame(checkpoint.rows())
     if config.ue_check and len(episodes):
         episodes = add_ue_comparison(scenario_dir, episodes, config)
     write_episodes(out_dir, episodes.to_dict("records"))
+    steps = resolve_scenario(scenario_dir).timing.intervals
     atomic_write_text(out_dir / FINISHED, json.dumps({
         "episodes": len(episodes), "timesteps": checkpoint.timesteps,
-        "checkpoint": checkpoint.directory.name, "config": record}, indent=2))
+        "checkpoint": checkpoint.directory.name,
+        "sumo_episodes": sumo_episode_counts(config, _choice(config), steps, len(episodes)),
+        "config": record}, indent=2))
     return episodes
 
 

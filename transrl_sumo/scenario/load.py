@@ -42,7 +42,7 @@ _INCIDENT_KEYS = {"id", "link", "start", "end", "lanes_closed", "speed"}
 MAX_EPISODE_S = 7 * 24 * 3600
 #: Largest mean demand of one OD in one interval, veh/h (about 50 lanes' worth).
 MAX_DEMAND_VEH_H = 100_000.0
-#: Largest reward scale N (r_t = (F_t - Fbar_t) / N, about the arrivals per interval), veh.
+#: Largest reward scale N (r_t = (F_t - Fbar_t) / N, see transrl_sumo.sumo.reward), veh.
 MAX_REWARD_SCALE = 1e6
 #: Most paths per OD (given as ``paths`` or as ``k``).
 MAX_PATHS = 20
@@ -181,8 +181,8 @@ def load_scenario(directory: Path | str) -> Scenario:
     top = _Reader(file, data, "", _TOP_KEYS)
     timing = _read_timing(_Reader(file, top.raw("timing"), "timing", _TIMING_KEYS))
     reward = _Reader(file, top.raw("reward", {}), "reward", _REWARD_KEYS)
-    reward_scale = reward.number("scale", 1.0, positive=True, maximum=MAX_REWARD_SCALE,
-                                 unit=" veh")
+    reward_scale = (reward.number("scale", positive=True, maximum=MAX_REWARD_SCALE, unit=" veh")
+                    if reward.has("scale") else None)  # None: the rule of sumo.reward
 
     sources = find_sources(directory)
     network = read_network(build_network(sources))

@@ -147,13 +147,17 @@ class Timing:
 
 @dataclass(frozen=True)
 class Scenario:
-    """Everything the truth simulation and the physics model need to know about a case study."""
+    """Everything the truth simulation and the physics model need to know about a case study.
+
+    ``reward_scale`` is ``[reward] scale`` of scenario.toml (veh), None when it is not given
+    (then :func:`transrl_sumo.sumo.reward.reward_scale` applies its rule).
+    """
 
     name: str
     description: str
     directory: Path
     timing: Timing
-    reward_scale: float
+    reward_scale: float | None
     network: RoadNetwork
     ods: tuple[ODPair, ...]
     observed_links: tuple[str, ...]

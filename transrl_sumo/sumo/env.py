@@ -3,8 +3,9 @@
 One step = one control interval. Before simulating interval t the action sets the path ratios
 of every controlled OD for the vehicles *departing* in t (uncontrolled ODs keep their baseline
 ratios); vehicles are split by largest remainder and inserted with their route
-(:mod:`transrl_sumo.actions`). The last step also runs the clearance period, until every
-vehicle arrived or the cut-off (``horizon + clearance``) is reached; ``terminated`` is then True.
+(:mod:`transrl_sumo.actions`). The last step also runs the clearance period, interval by
+interval, until every vehicle arrived or the cut-off (``horizon + clearance``) is reached;
+``terminated`` is then True. An episode always has exactly ``scenario.timing.intervals`` steps.
 
 Observation (Box, float32, shape ``1 + 2 L`` for L observed links), all clipped to [0, 2]:
     ``[t / intervals, f_1/(lanes_1 * 1800 veh/h), ..., f_L/(...), v_1/vmax_1, ..., v_L/vmax_L]``
@@ -14,8 +15,11 @@ observed link over the last interval (see :meth:`SumoSession.detector_readings`)
 Action (Box [0, 1], float32): concatenated stick-breaking fractions of the controlled ODs
 (:class:`transrl_sumo.actions.ActionMap`). Values outside [0, 1] are clipped; NaN/inf raise.
 
-Reward: ``"arrivals"`` (default, the paper's ``(F_t - Fbar_t)/N``, :mod:`.reward`) or
-``"neg-ttt"``: ``-TTT_t / (N * interval)``, TTT_t the veh·s accrued during the step.
+Reward: ``"arrivals"`` (default, the paper's ``(F_t - Fbar_t)/N`` with F_t the vehicles finished
+by the end of interval t, the clearance's interval ends folded into the last step,
+:mod:`.reward`) or ``"neg-ttt"``: ``-TTT_t / (N * interval)``, TTT_t the veh·s accrued during the
+step (the last one: with the clearance). N is :func:`.reward.reward_scale`, Fbar
+``EnvConfig.reward_baseline``. Either way the undiscounted return covers the whole episode.
 """
 
 from __future__ import annotations
@@ -33,7 +37,13 @@ from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.scenario.registry import resolve_scenario
 from transrl_sumo.settings import SettingError, distinct_names, setting, validate
 from transrl_sumo.sumo.options import SumoOptions
-from transrl_sumo.sumo.reward import RewardBaseline
+from transrl_sumo.sumo.reward import (
+    baseline_problem,
+    check_baseline,
+    interval_ends,
+    reward_scale,
+    step_rewards,
+)
 from transrl_sumo.sumo.session import SumoSession
 
 #: Flow normalisation, veh/h per lane (about a lane's capacity in SUMO's default car model).
@@ -48,6 +58,9 @@ class EnvConfig:
     Attributes:
         beta: demand coefficient of variation (SD = beta * mean), in [0, 1].
         reward: ``"arrivals"`` (paper) or ``"neg-ttt"``.
+        reward_baseline: Fbar, vehicles finished by each interval end (horizon and clearance,
+            :func:`~transrl_sumo.sumo.reward.interval_ends`), one stationary vector shared by
+            every worker of a run; None = zeros.
         incidents: ids of the scenario's incidents to apply (none by default).
         sumo: how SUMO runs (teleports, passthrough options, GUI).
     """
@@ -56,6 +69,9 @@ class EnvConfig:
     reward: Literal["arrivals", "neg-ttt"] = setting(
         "arrivals", help="reward: arrivals (the paper's (F_t - Fbar_t)/N) or neg-ttt",
         choices=("arrivals", "neg-ttt"))
+    reward_baseline: tuple[float, ...] | None = setting(
+        None, help="Fbar: vehicles finished by each interval end (horizon and clearance)",
+        check=baseline_problem)
     incidents: tuple[str, ...] = setting(
         (), help="apply the scenario's incident NAME in SUMO (repeatable)",
         check=distinct_names, metavar="NAME", repeat=True)
@@ -65,10 +81,14 @@ class EnvConfig:
         validate(self)
 
     def check_scenario(self, scenario: Scenario) -> None:
-        """Raise :class:`SettingError` (field ``incidents``) if the scenario lacks one of them."""
+        """Raise :class:`SettingError` (field ``incidents``) if the scenario lacks one of them,
+        (field ``reward_baseline``) if the baseline does not fit the scenario's interval ends."""
         problem = incident_problem(scenario, self.incidents)
         if problem is not None:
             raise SettingError(EnvConfig, "incidents", problem)
+        problem = check_baseline(self.reward_baseline, scenario.timing)
+        if problem is not None:
+            raise SettingError(EnvConfig, "reward_baseline", problem)
 
 
 def incident_problem(scenario: Scenario, names: tuple[str, ...]) -> str | None:
@@ -105,7 +125,13 @@ class RoutingEnv(gym.Env):
         n_obs = 1 + 2 * len(self.scenario.observed_links)
         self.observation_space = gym.spaces.Box(0.0, OBSERVATION_HIGH, (n_obs,), np.float32)
         self.action_space = gym.spaces.Box(0.0, 1.0, (self.action_map.size,), np.float32)
-        self.reward_baseline = RewardBaseline(self.scenario.timing.intervals)
+        problem = check_baseline(self.config.reward_baseline, self.scenario.timing)
+        if problem is not None:
+            raise SettingError(EnvConfig, "reward_baseline", problem)
+        self._ends = interval_ends(self.scenario.timing)
+        self.reward_scale = reward_scale(self.scenario)
+        self._baseline = np.asarray(self.config.reward_baseline or np.zeros(len(self._ends)),
+                                    dtype=float)
         self.session = SumoSession(self.scenario, self.config.sumo)
         links = [self.scenario.network.edges[e] for e in self.scenario.observed_links]
         self._flow_scale = np.array([e.lanes * FLOW_SCALE_PER_LANE for e in links], dtype=float)
@@ -114,6 +140,8 @@ class RoutingEnv(gym.Env):
         self._demand: DemandRealisation | None = None
         self._arrivals = np.zeros(self.scenario.timing.intervals)
         self._ttt_per_interval = np.zeros(self.scenario.timing.intervals)
+        self._finished = np.zeros(len(self._ends), dtype=np.int64)
+        self._in_system = np.zeros(len(self._ends), dtype=np.int64)
         self._ratios: list[dict[str, list[float]]] = []
         self.episode_seed: int | None = None
 
@@ -140,6 +168,8 @@ class RoutingEnv(gym.Env):
         self._interval = 0
         self._arrivals = np.zeros(self.scenario.timing.intervals)
         self._ttt_per_interval = np.zeros(self.scenario.timing.intervals)
+        self._finished[:] = 0
+        self._in_system[:] = 0
         self._ratios = []
         info = self._info()
         info["demand_rates"] = self._demand.rates.copy()
@@ -162,9 +192,10 @@ class RoutingEnv(gym.Env):
         arrived_before, ttt_before = ledger.arrived, ledger.ttt
         last = k == timing.intervals - 1
         self.session.advance((k + 1) * timing.interval)
+        self._record_interval_end(k)
         observation = self._observation()
         if last:
-            self.session.advance(timing.cutoff, stop_when_done=True)
+            self._run_clearance()
         self._arrivals[k] = ledger.arrived - arrived_before
         self._ttt_per_interval[k] = ledger.ttt - ttt_before
         reward = self._reward(k)
@@ -176,20 +207,17 @@ class RoutingEnv(gym.Env):
                                    for i, od in enumerate(self.scenario.ods)}
         if last:
             info.update(self._final_info())
-            self.reward_baseline.update(self._arrivals)
             self.session.close()
         return observation, reward, last, False, info
 
     def close(self) -> None:
         self.session.close()
 
-    def reward_baseline_state(self) -> dict:
-        """The running arrival means (to save with a trained model)."""
-        return self.reward_baseline.state_dict()
-
-    def load_reward_baseline(self, state: dict) -> None:
-        """Restore :meth:`reward_baseline_state` (e.g. when resuming training)."""
-        self.reward_baseline.load_state_dict(state)
+    def reward_definition(self) -> dict[str, Any]:
+        """What this env's reward is: ``{"reward", "baseline" (Fbar per interval end, veh),
+        "scale" (N, veh)}`` (training checks that every worker has the run's)."""
+        return {"reward": self.config.reward, "baseline": self._baseline.tolist(),
+                "scale": self.reward_scale}
 
     # -- helpers ---------------------------------------------------------------------------------
 
@@ -224,11 +252,32 @@ class RoutingEnv(gym.Env):
         obs = np.concatenate(([t], flows, speeds))
         return np.clip(obs, 0.0, OBSERVATION_HIGH).astype(np.float32)
 
+    def _record_interval_end(self, end: int) -> None:
+        """Vehicles finished and in the system (backlog included) at interval end ``end``."""
+        now = self.session.now
+        self._finished[end] = self.session.ledger.arrived
+        self._in_system[end] = self.session.ledger.in_system(now)
+
+    def _run_clearance(self) -> None:
+        """Simulate the clearance interval by interval until the network is empty or the
+        cut-off; the ends after an early finish keep F = vehicles, nobody in the system."""
+        ledger = self.session.ledger
+        for end in range(self.scenario.timing.intervals, len(self._ends)):
+            if ledger.arrived == ledger.scheduled:  # every departure lies before the horizon
+                self._finished[end] = ledger.scheduled
+                self._in_system[end] = 0
+                continue
+            self.session.advance(int(self._ends[end]), stop_when_done=True)
+            self._record_interval_end(end)
+
     def _reward(self, k: int) -> float:
-        scale = self.scenario.reward_scale
+        timing = self.scenario.timing
         if self.config.reward == "neg-ttt":
-            return float(-self._ttt_per_interval[k] / (scale * self.scenario.timing.interval))
-        return float((self._arrivals[k] - self.reward_baseline.means[k]) / scale)
+            return float(-self._ttt_per_interval[k] / (self.reward_scale * timing.interval))
+        if k < timing.intervals - 1:  # the clearance's ends are not known yet
+            return float((self._finished[k] - self._baseline[k]) / self.reward_scale)
+        return float(step_rewards(self._finished, self._baseline, self.reward_scale,
+                                  timing.intervals)[-1])
 
     def _info(self) -> dict[str, Any]:
         ledger = self.session.ledger
@@ -255,6 +304,8 @@ class RoutingEnv(gym.Env):
             "end_time": now,
             "cutoff_reached": ledger.in_system(now) > 0,
             "arrivals_per_interval": self._arrivals.copy(),
+            "finished_per_interval_end": self._finished.copy(),
+            "in_system_per_interval_end": self._in_system.copy(),
             "ttt_per_interval": self._ttt_per_interval.copy(),
             "demand_counts": self._demand.counts.copy(),
             "ratios_per_interval": list(self._ratios),

@@ -3,8 +3,10 @@
 Ke, Zou, Liu & Qian, "Real-time system optimal traffic routing under uncertainties — can
 physics models boost reinforcement learning?" (section "Training of TransRL"). The objective of
 SAC, ``E[sum r + alpha H(pi)]``, becomes ``E[sum r - alpha KL(pi || pi_TC)]`` with the teacher
-``pi_TC(.|s) = N(mu(s), Sigma)`` (:class:`~.policies.GaussianTeacher`). With a flat teacher
-(log pi_TC = 0) every loss and gradient is SAC's (the paper's Theorem 1).
+``pi_TC(.|s) = N(mu(s), Sigma)``, here a Gaussian in the actor's pre-squash space so that the
+KL-optimal squashed actor acts mu(s) (:class:`~.policies.GaussianTeacher`). The teacher is a
+submodule of the policy (:class:`~.policies.TransRLPolicy`), saved and loaded with it. With a
+flat teacher (log pi_TC = 0) every loss and gradient is SAC's (the paper's Theorem 1).
 
 Temperature alpha: fixed (``alpha=0.1``) or ``alpha="auto"``, tuned by dual descent on the
 constraint ``KL(pi || pi_TC) <= target_kl``. The default target, ``d (1 + ln 2)`` for d action
@@ -23,7 +25,14 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
 
-from transrl_sumo.rl.transrl.policies import FlatTeacher, GaussianTeacher, MlpPolicy
+from transrl_sumo.rl import fallback
+from transrl_sumo.rl.nstep import intermediate_soft_values
+from transrl_sumo.rl.transrl.policies import (
+    FlatTeacher,
+    GaussianTeacher,
+    MlpPolicy,
+    TransRLPolicy,
+)
 
 #: The KL temperature unless told otherwise (the one default of alpha in the package).
 DEFAULT_ALPHA = 0.1
@@ -43,37 +52,51 @@ class TransRL(SAC):
     """
 
     policy_aliases = {"MlpPolicy": MlpPolicy}
+    policy: TransRLPolicy
 
     def __init__(self, policy: Any, env: Any, teacher: GaussianTeacher | None = None,
                  alpha: float | str = DEFAULT_ALPHA, target_kl: float | None = None,
                  **kwargs: Any) -> None:
+        # the teacher becomes part of the policy: its sigma, sigma_kind and net_arch are policy
+        # keywords, its weights are copied into policy.teacher once (_setup_model) and then
+        # live only there (saved and loaded with the policy)
         self._teacher_init = teacher
-        self.teacher_config = None if teacher is None else {
-            "obs_dim": teacher.obs_dim, "action_low": teacher.low.cpu().numpy().tolist(),
-            "action_high": teacher.high.cpu().numpy().tolist(),
-            "sigma": float(teacher.sigma), "net_arch": list(teacher.net_arch)}
+        if teacher is not None:
+            kwargs["policy_kwargs"] = {**(kwargs.get("policy_kwargs") or {}),
+                                       **teacher.policy_kwargs()}
         self.target_kl = target_kl
+        #: warm-up actions (steps before ``learning_starts``): SB3's uniform draws, or
+        #: "actor": the current actor's samples (set by a warm start, rl/warm_start.py)
+        self.warmup_actions = "uniform"
         kwargs.pop("ent_coef", None)
         super().__init__(policy, env, ent_coef=alpha, **kwargs)
 
     def _setup_model(self) -> None:
         super()._setup_model()
+        if not isinstance(self.policy, TransRLPolicy):
+            raise TypeError(f"TransRL needs a TransRLPolicy, got {type(self.policy).__name__}")
         if self.target_kl is None:
             d = int(np.prod(self.action_space.shape))
             self.target_kl = d * (1.0 + math.log(2.0))
-        if self.teacher_config is not None:
-            config = dict(self.teacher_config)
-            teacher = GaussianTeacher(
-                obs_dim=config["obs_dim"], action_low=np.array(config["action_low"]),
-                action_high=np.array(config["action_high"]), sigma=config["sigma"],
-                net_arch=tuple(config["net_arch"])).to(self.device)
-            if getattr(self, "_teacher_init", None) is not None:
-                teacher.load_state_dict(self._teacher_init.state_dict())
-            self.teacher: GaussianTeacher | FlatTeacher = teacher
-        else:
-            self.teacher = FlatTeacher().to(self.device)
-        self.teacher.requires_grad_(False)
+        if getattr(self, "_teacher_init", None) is not None:
+            self.policy.teacher.load_state_dict(self._teacher_init.state_dict())
         self._teacher_init = None
+
+    @property
+    def teacher(self) -> GaussianTeacher | FlatTeacher:
+        """pi_TC: the policy's submodule (frozen)."""
+        return self.policy.teacher
+
+    def _sample_action(self, learning_starts: int, action_noise: Any = None,
+                       n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        if self.warmup_actions == "actor":
+            # warm-started: the warm-up (steps before learning_starts, no gradient step yet)
+            # samples the actor, i.e. the teacher's mean with the stated initial spread, instead
+            # of the uniform box; learning_starts only decides that choice here
+            learning_starts = 0
+        actions, buffer_actions = super()._sample_action(learning_starts, action_noise, n_envs)
+        # the safety fallback, when on: the teacher's action outside its trust region
+        return fallback.override(self, actions, buffer_actions)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         self.policy.set_training_mode(True)
@@ -128,8 +151,12 @@ class TransRL(SAC):
                 next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
                 # y = r + gamma (min_i Qbar_i(s', a') + alpha (log pi_TC(a'|s') - log pi(a'|s')))
                 next_q_values = next_q_values + alpha * (next_teacher_logp - next_log_prob)
+                # n-step (nstep.py): r = sum_k gamma^k r_t+k, s' = s_t+m, discounts = gamma^m,
+                # plus -alpha sum_{0<k<m} gamma^k KL(pi || pi_TC)(s_t+k) (zero when n = 1)
                 target_q_values = (replay_data.rewards
-                                   + (1 - replay_data.dones) * discounts * next_q_values)
+                                   + (1 - replay_data.dones) * discounts * next_q_values
+                                   + alpha * intermediate_soft_values(
+                                       self.actor, self.teacher, replay_data))
 
             current_q_values = self.critic(replay_data.observations, replay_data.actions)
             critic_loss = 0.5 * sum(F.mse_loss(q, target_q_values) for q in current_q_values)
@@ -165,8 +192,5 @@ class TransRL(SAC):
             self.logger.record("train/alpha_loss", np.mean(alpha_losses))
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "teacher", "_teacher_init"]
-
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        state_dicts, variables = super()._get_torch_save_params()
-        return [*state_dicts, "teacher"], variables
+        # the teacher is saved inside the policy's state_dict and keywords
+        return [*super()._excluded_save_params(), "_teacher_init"]
