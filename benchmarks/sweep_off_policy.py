@@ -32,6 +32,7 @@ from transrl_sumo.rl import training
 from transrl_sumo.rl.baselines import OffPolicyHyperparameters
 from transrl_sumo.rl.learned import LearnedPolicy, policy_from_spec
 from transrl_sumo.rl.training import TrainConfig, train
+from transrl_sumo.rl.transrl.transrl import DEFAULT_ALPHA
 from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
 
@@ -56,7 +57,7 @@ def run_one(network: str, config: TrainConfig, hp: OffPolicyHyperparameters, out
     finally:
         env.close()
     half = episodes.iloc[len(episodes) // 2:]
-    return {"ratio": hp.updates_per_transition, "tau": hp.tau,
+    return {"alpha": config.alpha, "ratio": hp.updates_per_transition, "tau": hp.tau,
             "n_steps": hp.n_steps or "MC", "seed": config.seed,
             "train_ttt": float(half["ttt"].mean()) / 3600,
             "val_ttt": float(pd.Series(val).mean()) / 3600,
@@ -74,6 +75,9 @@ def main() -> None:
     parser.add_argument("--taus", type=float, nargs="+", default=[0.005, 0.02])
     parser.add_argument("--n-steps", type=int, nargs="+", default=[0],
                         help="0 = Monte-Carlo (the episode)")
+    parser.add_argument("--alphas", type=float, nargs="+", default=[DEFAULT_ALPHA],
+                        help="TransRL KL temperatures")
+    parser.add_argument("--sigma", type=float, default=TrainConfig.sigma)
     parser.add_argument("--val-seed", type=int, default=500)
     parser.add_argument("--val-episodes", type=int, default=10)
     parser.add_argument("--out", type=Path, default=Path("/tmp/sweep_off_policy"))
@@ -83,21 +87,21 @@ def main() -> None:
     val_seeds = list(range(args.val_seed, args.val_seed + args.val_episodes))
     assert max(val_seeds) < 1000, "validation seeds must stay below the evaluation seeds"
     rows = []
-    for seed, ratio, tau, n in itertools.product(args.seeds, args.ratios, args.taus,
-                                                 args.n_steps):
+    for seed, alpha, ratio, tau, n in itertools.product(args.seeds, args.alphas, args.ratios,
+                                                        args.taus, args.n_steps):
         hp = replace(OffPolicyHyperparameters(), updates_per_transition=ratio, tau=tau,
                      n_steps=n or None)
         config = TrainConfig(algo="transrl", episodes=args.episodes, beta=args.beta, seed=seed,
-                             ue_check=False)
-        out = args.out / f"s{seed}-r{ratio:g}-t{tau:g}-n{n}"
+                             alpha=alpha, sigma=args.sigma, ue_check=False)
+        out = args.out / f"s{seed}-a{alpha:g}-r{ratio:g}-t{tau:g}-n{n}"
         row = run_one(args.network, config, hp, out, val_seeds)
         rows.append(row)
         print(json.dumps(row), flush=True)
-    table = pd.DataFrame(rows).groupby(["ratio", "tau", "n_steps"])[["train_ttt", "val_ttt"]]
+    table = pd.DataFrame(rows).groupby(["alpha", "ratio", "tau", "n_steps"])[["train_ttt", "val_ttt"]]
     print(json.dumps({"summary": table.mean().reset_index().to_dict("records")}))
     if args.references:
-        first = args.out / f"s{args.seeds[0]}-r{args.ratios[0]:g}-t{args.taus[0]:g}-n" \
-            f"{args.n_steps[0]}"
+        first = args.out / f"s{args.seeds[0]}-a{args.alphas[0]:g}-r{args.ratios[0]:g}-" \
+            f"t{args.taus[0]:g}-n{args.n_steps[0]}"
         print(json.dumps(references(args.network, args.beta, first, val_seeds)))
 
 

@@ -88,6 +88,11 @@ CASES = [
     ("train-seed", [*TRAIN, "--seed", "-1"], ["--seed", "got -1"]),
     ("n-envs-0", [*TRAIN, "--n-envs", "0"], ["--n-envs", "[1, 64]"]),
     ("n-envs-huge", [*TRAIN, "--n-envs", "1000"], ["--n-envs", "[1, 64]"]),
+    ("fallback-negative", [*TRAIN, "--fallback-distance", "-0.1"],
+     ["--fallback-distance", "got -0.1"]),
+    ("fallback-needs-transrl", ["train", T, "--algo", "sac", "--episodes", "2",
+                                "--fallback-distance", "0.1", "--out", "{out}"],
+     ["--fallback-distance", "needs algo transrl"]),
     ("train-algo", ["train", T, "--algo", "dqn", "--episodes", "2", "--out", "{out}"],
      ["argument --algo: invalid choice: 'dqn'"]),
     ("train-out-file", [*TRAIN[:-1], "{file}"], ["--out", "is a file"]),
@@ -145,8 +150,7 @@ def test_bad_input_fails_at_once_in_one_line(argv: list[str], texts: list[str],
     assert captured.out == ""  # no episode ran, nothing was reported
     assert elapsed < FAST_S, f"{elapsed:.2f} s: something ran before the check"
     out = Path(places["out"])
-    written = [p for p in out.rglob("*")] if out.exists() else []
-    assert written == [], written
+    assert not out.exists(), "a refused run left a new folder behind"
 
 
 def test_unwritable_out_is_refused_before_work(tmp_path: Path, capsys) -> None:

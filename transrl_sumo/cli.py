@@ -193,8 +193,8 @@ def options_train(parser: argparse.ArgumentParser) -> list[Option]:
     options = add_settings(
         parser, TrainConfig,
         ["algo", "episodes", "sigma", "sigma_kind", "alpha", "beta", "seed", "n_envs",
-         "mismatch", "mismatch_seed", "warm_start", "checkpoint_episodes", "sumo_iterations",
-         "ue_check"],
+         "mismatch", "mismatch_seed", "warm_start", "fallback_distance", "checkpoint_episodes",
+         "sumo_iterations", "ue_check"],
         flags={"checkpoint_episodes": "--checkpoint-every", "sumo_iterations": "--ue-iterations"},
         required=["algo", "episodes"])
     parser.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
@@ -242,13 +242,12 @@ def options_evaluate(parser: argparse.ArgumentParser) -> list[Option]:
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from pathlib import Path
 
-    from transrl_sumo.evaluation.evaluate import EvaluationConfig, evaluate
-    from transrl_sumo.io import check_output_dir
+    from transrl_sumo.evaluation.evaluate import EvaluationConfig, check_inputs, evaluate
     from transrl_sumo.policies import AssignmentContext
 
     context = config(args, AssignmentContext)
     eval_config = config(args, EvaluationConfig, context=context)
-    out = check_output_dir(args.out, "--out")
+    out = check_inputs(args.network, eval_config, args.out, "--out")  # no folder if refused
     update, close = _counter(len(eval_config.policies) * eval_config.episodes, "evaluate", "ep")
     try:
         evaluate(args.network, eval_config, out, progress=update)
@@ -271,13 +270,11 @@ def options_reproduce(parser: argparse.ArgumentParser) -> list[Option]:
 
 def cmd_reproduce(args: argparse.Namespace) -> None:
     from transrl_sumo.evaluation.evaluate import EvaluationConfig
-    from transrl_sumo.io import check_output_dir
     from transrl_sumo.reproduce import reproduce
 
-    if args.out is not None:
-        check_output_dir(args.out, "--out")
     report = reproduce(args.network, args.budget, args.out, **given(args, EvaluationConfig),
-                       log=lambda message: print(message, file=sys.stderr, flush=True))
+                       log=lambda message: print(message, file=sys.stderr, flush=True),
+                       out_label="--out")
     print(report.read_text())
 
 

@@ -436,19 +436,20 @@ def estimated_hours(budget: Budget, network: str, seconds_per_episode: float,
 
 def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
               workers: int = EvaluationConfig.workers,
-              log: Callable[[str], None] | None = None) -> Path:
+              log: Callable[[str], None] | None = None, out_label: str = "out_dir") -> Path:
     """Run the study; returns the path of ``report.md``.
 
     Raises:
-        UsageError: before any work, for an unknown network or budget, ``workers`` outside
-            the bounds of ``EvaluationConfig.workers``, or an unusable output directory.
+        UsageError: before any work (and before the output directory is created), for an
+            unknown network or budget, ``workers`` outside the bounds of
+            ``EvaluationConfig.workers``, or an unusable output directory (named ``out_label``).
     """
     if network not in MISMATCH:
         raise UsageError(f"reproduce covers the networks {', '.join(MISMATCH)}, got {network!r}")
     if budget_name not in BUDGETS:
         raise UsageError(f"budget must be one of {', '.join(BUDGETS)}, got {budget_name!r}")
     check_setting(EvaluationConfig, "workers", workers)
-    out = check_output_dir(out_dir or f"runs/reproduce-{network}-{budget_name}", "out_dir")
+    out = check_output_dir(out_dir or f"runs/reproduce-{network}-{budget_name}", out_label)
     budget = BUDGETS[budget_name]
     say = log or (lambda message: None)
     steps = resolve_scenario(network).timing.intervals

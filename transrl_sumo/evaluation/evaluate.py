@@ -88,10 +88,12 @@ class EvaluationConfig:
         check_seed_span(EvaluationConfig, self.seed, self.episodes)
 
 
-def check_inputs(network: str | Path, config: EvaluationConfig, out_dir: Path | str) -> Path:
+def check_inputs(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
+                 out_label: str = "out_dir") -> Path:
     """Everything :func:`evaluate` can check before any solve or simulation: the output
-    directory (created), the scenario, its incidents and every policy specification (names,
-    ratios, model files and their config.json). Returns the output directory.
+    directory (created, last, so that a refused run leaves no new folder; named
+    ``out_label`` in the error), the scenario, its incidents and every policy specification
+    (names, ratios, model files and their config.json). Returns the output directory.
 
     Raises:
         TransRLError: one line naming the field, file or specification.
@@ -102,7 +104,7 @@ def check_inputs(network: str | Path, config: EvaluationConfig, out_dir: Path | 
         raise SettingError(EvaluationConfig, "incidents", problem)
     for spec in config.policies:
         check_policy_spec(spec, scenario)
-    return check_output_dir(out_dir, "out_dir")  # last: a refused run leaves no new folder
+    return check_output_dir(out_dir, out_label)
 
 
 @dataclass

@@ -98,8 +98,9 @@ def plot_ttt_distribution(episodes: pd.DataFrame, path: Path | str, title: str,
         ax.set_ylabel("TTT (veh·h)")
         ax.set_xlabel("Policy (box: quartiles, ▲: mean)")
         ax.grid(axis="y", alpha=0.3)
-        if len(policies) > 4:
-            ax.tick_params(axis="x", labelrotation=30)
+        if len(policies) > 4:  # slanted, anchored at the tick: long names do not collide
+            for label in ax.get_xticklabels():
+                label.set(rotation=40, ha="right", rotation_mode="anchor")
         if group_cols:
             ax.set_title(", ".join(
                 f"{col} = {value}" for col, value in zip(group_cols, key, strict=True)))
