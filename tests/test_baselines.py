@@ -21,7 +21,7 @@ from transrl_sumo.rl.baselines import (
     off_policy_kwargs,
 )
 from transrl_sumo.rl.nstep import SoftNStepReplayBuffer
-from transrl_sumo.rl.transrl import GaussianTeacher
+from transrl_sumo.rl.transrl import DEFAULT_ALPHA, GaussianTeacher
 from transrl_sumo.sumo import EnvConfig, RoutingEnv
 
 STEPS = 3  # episode length of the toy task
@@ -99,19 +99,19 @@ def test_ppo_box_mapping_survives_save_and_load(tmp_path) -> None:
     assert loaded.policy.squash_output
 
 
-def test_sac_starts_at_temperature_0_1_and_transrl_auto_too() -> None:
+def test_sac_starts_at_transrl_alpha_and_transrl_auto_too() -> None:
     sac = make_model(AlgorithmChoice("sac"), _vec(), STEPS, seed=0)
     assert float(th.exp(sac.log_ent_coef.detach())) == pytest.approx(SAC_INITIAL_ALPHA) == \
-        pytest.approx(0.1)
+        pytest.approx(DEFAULT_ALPHA) == pytest.approx(0.3)
     assert sac.target_kl == 2.0  # flat teacher: KL <= d is SAC's entropy target -d
     trl = make_model(AlgorithmChoice("transrl", alpha="auto"), _vec(), STEPS, seed=0,
                      teacher=_teacher(2, 2))
-    assert float(th.exp(trl.log_ent_coef.detach())) == pytest.approx(0.1)
+    assert float(th.exp(trl.log_ent_coef.detach())) == pytest.approx(DEFAULT_ALPHA)
 
 
 def test_sac_baseline_is_sb3_sac_for_one_step_targets() -> None:
     """Theorem 1 with the tuned temperature: the SAC baseline (TransRL, flat teacher, target
-    KL d) trains exactly as SB3's SAC(ent_coef="auto_0.1") with 1-step targets."""
+    KL d) trains exactly as SB3's SAC(ent_coef="auto_<DEFAULT_ALPHA>") with 1-step targets."""
     hp = OffPolicyHyperparameters(n_steps=1, updates_per_transition=1.0, batch_size=16,
                                   learning_starts_episodes=1, net_arch=(16, 16))
     ours = make_model(AlgorithmChoice("sac", off_policy=hp), _vec(), STEPS, seed=4)
@@ -119,7 +119,7 @@ def test_sac_baseline_is_sb3_sac_for_one_step_targets() -> None:
     kwargs = off_policy_kwargs(hp, 1, STEPS)
     kwargs.pop("replay_buffer_class")
     kwargs.pop("replay_buffer_kwargs")
-    sb3 = SAC("MlpPolicy", _vec(), ent_coef="auto_0.1", seed=4, device="cpu", **kwargs)
+    sb3 = SAC("MlpPolicy", _vec(), ent_coef=f"auto_{DEFAULT_ALPHA}", seed=4, device="cpu", **kwargs)
     sb3.learn(30)
     assert ours._n_updates == sb3._n_updates == 27
     theirs = sb3.policy.state_dict()

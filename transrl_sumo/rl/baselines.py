@@ -8,9 +8,9 @@ SAC for 1-step targets, tests/test_transrl.py), so SAC and TransRL share one imp
 and one hyperparameter set (:data:`OFF_POLICY`) and differ only in the teacher term: the
 n-step soft targets (:mod:`transrl_sumo.rl.nstep`) carry the entropy of the intermediate steps
 for SAC as they carry the KL for TransRL. SAC tunes its temperature by SB3's dual descent on
-the entropy target ``-d`` (d action dimensions), **starting at 0.1** (:data:`SAC_INITIAL_ALPHA`,
-TransRL's fixed alpha; SB3's default start of 1.0 weighed the entropy ten times TransRL's KL at
-the start of training). ``alpha="auto"`` for TransRL starts at 0.1 too.
+the entropy target ``-d`` (d action dimensions), **starting at 0.3** (:data:`SAC_INITIAL_ALPHA`,
+TransRL's fixed alpha; SB3's default start of 1.0 weighed the entropy 3.3 times TransRL's KL at
+the start of training). ``alpha="auto"`` for TransRL starts at 0.3 too.
 
 **Sample efficiency.** Critic targets are n-step up to Monte-Carlo (``n_steps=None``: the
 episode length, 12 on two-route and corridor, i.e. the whole rest of the episode, no

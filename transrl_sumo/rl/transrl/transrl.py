@@ -34,8 +34,11 @@ from transrl_sumo.rl.transrl.policies import (
     TransRLPolicy,
 )
 
-#: The KL temperature unless told otherwise (the one default of alpha in the package).
-DEFAULT_ALPHA = 0.1
+#: The KL temperature unless told otherwise (the one default of alpha in the package). Chosen on
+#: training seeds (0, 100, 200; 60 episodes, two-route, beta 0.1) scored on validation demand
+#: seeds 500-519, never evaluation seeds (``benchmarks/sweep_off_policy.py --alphas``, README
+#: "Hyperparameters"): 0.1 let the critic's noise pull the actor far from its teacher.
+DEFAULT_ALPHA = 0.3
 
 
 class TransRL(SAC):
