@@ -101,6 +101,8 @@ def test_every_cli_default_is_its_dataclass_default(tmp_path) -> None:
     from transrl_sumo.cli import build_parser
     from transrl_sumo.cli_options import config, given
     from transrl_sumo.evaluation.evaluate import EvaluationConfig
+    from transrl_sumo.importers.config import ImportConfig
+    from transrl_sumo.importers.tntp import TntpOptions
     from transrl_sumo.policies import AssignmentContext
     from transrl_sumo.policies.rollout import SimulateConfig
     from transrl_sumo.rl.training import TrainConfig
@@ -118,6 +120,8 @@ def test_every_cli_default_is_its_dataclass_default(tmp_path) -> None:
             (TrainConfig, {"algo": "sac", "episodes": 3})],
         ("evaluate", str(TINY), "--policies", "ue", "--out", out): [
             (EvaluationConfig, {"policies": ("ue",)}), (AssignmentContext, {})],
+        ("import", "tntp", "net.tntp", "trips.tntp", "--out", out): [
+            (ImportConfig, {}), (TntpOptions, {})],
     }
     for argv, expected in cases.items():
         args = parser.parse_args(list(argv))
@@ -128,7 +132,10 @@ def test_every_cli_default_is_its_dataclass_default(tmp_path) -> None:
     subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     for name, command in subparsers.choices.items():
         options = command.get_default("_options")
-        by_dest = {a.dest: a for a in command._actions}
+        actions = list(command._actions)  # and those of sub-commands (import FORMAT)
+        for nested in [a for a in actions if isinstance(a, argparse._SubParsersAction)]:
+            actions += [b for sub in nested.choices.values() for b in sub._actions]
+        by_dest = {a.dest: a for a in actions}
         for option in options:
             action = by_dest[option.dest]
             assert action.default is argparse.SUPPRESS, (name, option.flag)

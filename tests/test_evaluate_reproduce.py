@@ -226,3 +226,22 @@ def test_small_budget_meets_the_half_width_rule_and_the_wall_time_targets() -> N
     # shared: ue, so-sumo, 2 x SAC, 2 x PPO; per draw: pre-dso, dso, 2 x TransRL, fallback
     assert corridor["evaluation"] == (6 + 3 * 5) * 40 / 2
     assert estimated_hours(small, "corridor", 12.0) <= 3.0
+
+
+def test_models_of_one_run_get_distinct_readable_names(tmp_path: Path) -> None:
+    """Two seeds of a learner become ``label #seed``; a run's initial_model.zip beside its
+    model.zip (same label, same seed) gets its file name, never the whole path."""
+    from transrl_sumo.evaluation.evaluate import distinct_model_names
+
+    specs = {}
+    for seed in (0, 500):
+        run = tmp_path / f"seed-{seed}"
+        run.mkdir()
+        (run / "config.json").write_text(json.dumps({"train": {"algo": "transrl", "seed": seed}}))
+        specs[seed] = str(run / "model.zip")
+    initial = str(tmp_path / "seed-0" / "initial_model.zip")
+    rows = [("ue", "ue"), ("tr", specs[0]), ("tr", specs[500]), ("tr", initial)]
+    episodes = pd.DataFrame([{"policy": p, "spec": s, "ttt": 1.0} for p, s in rows])
+    named = distinct_model_names(episodes)
+    assert named["policy"].tolist() == ["ue", "tr #0 [model.zip]", "tr #500",
+                                        "tr #0 [initial_model.zip]"]

@@ -17,6 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "transrl_sumo"
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors", "io", "cache", "settings", "sumo_home"),  # foundation
     ("scenario",),
+    ("importers",),
     ("demand", "actions"),
     ("ctm",),
     ("dta",),

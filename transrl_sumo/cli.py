@@ -278,6 +278,45 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     print(report.read_text())
 
 
+def options_import(parser: argparse.ArgumentParser) -> list[Option]:
+    """One sub-command per format of the importers' registry (its sources, its own options and
+    every ImportConfig option)."""
+    from transrl_sumo.importers.config import ImportConfig
+    from transrl_sumo.importers.registry import FORMATS
+    from transrl_sumo.settings import settings_of
+
+    formats = parser.add_subparsers(dest="format", required=True, metavar="FORMAT")
+    options: list[Option] = []
+    for name, entry in FORMATS.items():
+        command = formats.add_parser(name, help=entry.help, description=entry.help)
+        command.add_argument("--verbose", action="store_true", default=argparse.SUPPRESS,
+                             help=argparse.SUPPRESS)
+        for source in entry.sources:
+            command.add_argument(f"source:{source}", metavar=source, help="source path")
+        if entry.options is not None:
+            options += add_settings(command, entry.options, list(settings_of(entry.options)))
+        options += add_settings(command, ImportConfig, list(settings_of(ImportConfig)))
+        command.add_argument("--out", required=True, metavar="DIR",
+                             help="scenario directory to write (replaced if an import wrote it)")
+    return options
+
+
+def cmd_import(args: argparse.Namespace) -> None:
+    from transrl_sumo.importers.config import ImportConfig
+    from transrl_sumo.importers.pipeline import import_network
+    from transrl_sumo.importers.registry import FORMATS
+
+    entry = FORMATS[args.format]
+    options = None if entry.options is None else config(args, entry.options)
+    sources = tuple(getattr(args, f"source:{source}") for source in entry.sources)
+    result = import_network(args.format, sources, options, config(args, ImportConfig), args.out)
+    plan = result.plan
+    print(f"imported {plan.name}: {len(plan.nodes)} nodes, {len(plan.links)} edges, "
+          f"{len(plan.ods)} ODs ({len(plan.controlled)} controlled), {result.paths} paths, "
+          f"{len(plan.observed)} observed links, {plan.vehicles:.0f} vehicles; wrote "
+          f"{result.out} ({result.seconds:.1f} s)")
+
+
 #: command -> (help, add its options, run it)
 COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], list[Option]],
                           Callable[[argparse.Namespace], None]]] = {
@@ -287,6 +326,8 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], list[Option]]
     "train": ("train TransRL, SAC or PPO on a network", options_train, cmd_train),
     "evaluate": ("compare policies on common random demand", options_evaluate, cmd_evaluate),
     "reproduce": ("run the whole study for a network", options_reproduce, cmd_reproduce),
+    "import": ("import a network (TNTP, MAC-POSTS) as a scenario directory", options_import,
+               cmd_import),
 }
 
 

@@ -190,8 +190,10 @@ def distinct_model_names(episodes: pd.DataFrame) -> pd.DataFrame:
     """Policies of different specifications that share a name (e.g. the training seeds of one
     learner, all labelled ``transrl(sigma=0.1)``) made distinct: a model becomes
     ``label #seed`` (:func:`~transrl_sumo.evaluation.metrics.member_name`, the seed from its
-    config.json; columns ``family`` and ``train_seed`` added), any other, or a model whose
-    name still repeats, is named by its specification. Unique names are kept."""
+    config.json; columns ``family`` and ``train_seed`` added); a model whose name still repeats
+    (e.g. ``initial_model.zip`` beside ``model.zip`` of one run) gets its file name added,
+    ``label #seed [initial_model.zip]``, and any other repeat is named by its specification.
+    Unique names are kept."""
     specs = episodes.groupby("policy", sort=False)["spec"].unique()
     shared = [str(spec) for many in specs if len(many) > 1 for spec in many]
     if not shared:
@@ -199,10 +201,15 @@ def distinct_model_names(episodes: pd.DataFrame) -> pd.DataFrame:
     seeds = {spec: seed for spec in shared
              if spec.endswith(".zip") and (seed := _train_seed(spec)) is not None}
     named = assign_training_seeds(episodes, seeds)
-    counts = named.groupby("policy")["spec"].nunique()
-    again = named["spec"].isin(shared) & named["policy"].isin(counts[counts > 1].index)
-    named.loc[again, "policy"] = named.loc[again, "spec"]
-    named.loc[again, "family"] = named.loc[again, "spec"]
+    for policy, many in named.groupby("policy", sort=False)["spec"].unique().items():
+        if len(many) < 2:
+            continue
+        files = {spec: f"{policy} [{Path(spec).name}]" for spec in many}
+        unique = len(set(files.values())) == len(files)
+        rows = named["policy"] == policy
+        name = named.loc[rows, "spec"].map(files) if unique else named.loc[rows, "spec"]
+        named.loc[rows, "policy"] = name
+        named.loc[rows, "family"] = name
     return named
 
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
+from matplotlib import rcParams
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -199,7 +200,10 @@ def draw_policy_evolution(ax: Any, ratios: Mapping[str, npt.ArrayLike], interval
         raise ValueError("no policies given")
     if not (np.isfinite(interval_s) and interval_s > 0):
         raise ValueError(f"interval_s must be positive, got {interval_s}")
-    for name, raw in ratios.items():
+    # beyond 10 policies the default colour cycle repeats: cycle the dash pattern with it
+    colours = list(rcParams["axes.prop_cycle"].by_key()["color"])
+    dashes = ("-", "--", ":", "-.")
+    for index, (name, raw) in enumerate(ratios.items()):
         values = np.asarray(raw, dtype=float)
         if values.ndim != 1 or values.size == 0:
             raise ValueError(f"ratios of {name!r} must be a non-empty 1-D array, "
@@ -207,12 +211,16 @@ def draw_policy_evolution(ax: Any, ratios: Mapping[str, npt.ArrayLike], interval
         if not np.all((values >= 0.0) & (values <= 1.0)):
             raise ValueError(f"ratios of {name!r} must lie in [0, 1]")
         edges = start_min + np.arange(values.size + 1) * (interval_s / 60.0)
-        ax.stairs(values, edges, label=str(name), linewidth=1.8, baseline=None)
+        ax.stairs(values, edges, label=str(name), linewidth=1.8, baseline=None,
+                  color=colours[index % len(colours)],
+                  linestyle=dashes[(index // len(colours)) % len(dashes)])
     ax.set_ylim(-0.03, 1.03)
     ax.set_xlabel("Time of day (min)" if start_min else "Time since start (min)")
     ax.set_ylabel("Share of flow on first path")
     ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
+    # beside the axes, not over the lines
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", borderaxespad=0.0)
+
 
 
 def plot_paired_differences(summary: pd.DataFrame, path: Path | str, title: str,

@@ -1,0 +1,1 @@
+"""Importers: real networks (TNTP, MAC-POSTS, OSM, SUMO) to scenario directories."""

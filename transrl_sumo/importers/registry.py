@@ -1,0 +1,51 @@
+"""The source formats of ``transrl-sumo import FORMAT SOURCE...``: name -> :class:`ImportFormat`.
+
+A format is added by writing a reader module that returns a :class:`~.model.SourceNetwork` and
+one entry in :data:`FORMATS`; the command line builds ``import FORMAT`` from the entry (its
+positional sources, its options dataclass) and every common option of
+:class:`~.config.ImportConfig`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from transrl_sumo.importers.macposts import read_macposts
+from transrl_sumo.importers.model import SourceNetwork
+from transrl_sumo.importers.tntp import TntpOptions, read_tntp
+
+
+@dataclass(frozen=True)
+class ImportFormat:
+    """One source format.
+
+    Attributes:
+        help: one line for ``--help``.
+        sources: metavars of the positional source paths, in order (e.g. ``("NET", "TRIPS")``).
+        options: frozen dataclass of the format's own :func:`~transrl_sumo.settings.setting`
+            fields (``--nodes``, ...), or None if it has none.
+        read: ``read(sources, options) -> SourceNetwork``: ``sources`` one Path per metavar,
+            ``options`` an instance of ``options`` (None if the format has none).
+    """
+
+    help: str
+    sources: tuple[str, ...]
+    options: type | None
+    read: Callable[[tuple[Path, ...], Any], SourceNetwork]
+
+
+def _read_tntp(sources: tuple[Path, ...], options: TntpOptions) -> SourceNetwork:
+    net, trips = sources
+    return read_tntp(net, trips, options)
+
+
+FORMATS: dict[str, ImportFormat] = {
+    "tntp": ImportFormat(help="a TNTP network, its trip table and optional node coordinates",
+                         sources=("NET", "TRIPS"), options=TntpOptions, read=_read_tntp),
+    "macposts": ImportFormat(help="a MAC-POSTS (MNM) input directory (the paper's TSMO format)",
+                             sources=("DIR",), options=None,
+                             read=lambda sources, _: read_macposts(sources[0])),
+}

@@ -1,0 +1,61 @@
+"""Which imported ODs are controlled and which links are observed.
+
+- Controlled: the K ODs with most demand (vehicles over the horizon) among those with at least
+  2 paths; ties by OD id.
+- Observed: a link's use is the mean demand (veh/h over the horizon) of every OD whose shortest
+  path (its first) runs over it; the M links of highest use among the links of controlled paths
+  that are not connectors (centroid connectors, virtual origin/destination edges) are observed;
+  ties by link id; listed most used first.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class PlannedOD:
+    """One OD of the scenario to write.
+
+    Attributes:
+        id: OD id (``origin-destination`` node ids).
+        origin_node, destination_node: source node ids.
+        origin, destination: origin and destination edge ids.
+        demand: mean demand, veh/h per scenario interval.
+        paths: edge-id tuples, shortest first.
+        vehicles: vehicles over the horizon.
+        where: (file, "line N") of the OD in the source, or None.
+    """
+
+    id: str
+    origin_node: str
+    destination_node: str
+    origin: str
+    destination: str
+    demand: tuple[float, ...]
+    paths: tuple[tuple[str, ...], ...]
+    vehicles: float
+    where: tuple[Path, str] | None = None
+
+
+def controlled_ods(ods: Sequence[PlannedOD], count: int) -> frozenset[str]:
+    """Ids of the ``count`` ODs with most vehicles that have at least 2 paths."""
+    eligible = sorted((od for od in ods if len(od.paths) >= 2),
+                      key=lambda od: (-od.vehicles, od.id))
+    return frozenset(od.id for od in eligible[:count])
+
+
+def observed_links(ods: Sequence[PlannedOD], controlled: frozenset[str],
+                   connectors: frozenset[str], count: int) -> tuple[str, ...]:
+    """The ``count`` most-used non-connector links on controlled paths, most used first."""
+    use: dict[str, float] = defaultdict(float)
+    for od in ods:
+        mean = sum(od.demand) / len(od.demand)
+        for link in od.paths[0]:
+            use[link] += mean
+    candidates = {link for od in ods if od.id in controlled for path in od.paths
+                  for link in path} - connectors
+    return tuple(sorted(candidates, key=lambda link: (-use[link], link))[:count])
