@@ -131,11 +131,14 @@ def plot_training_curves(curves: Mapping[str, pd.DataFrame], path: Path | str, t
             raise ValueError(f"training curve {name!r} lacks columns {missing}")
     with_return = any("return" in curve.columns for curve in curves.values())
     panels = 2 if with_return else 1
-    figure = _new_figure(style.width_in, style.height_in * (1 + 0.6 * (panels - 1)))
+    wide = 1.6 if len(curves) > 4 else 1.0  # room for the legend beside the panels
+    figure = _new_figure(style.width_in * wide, style.height_in * (1 + 0.6 * (panels - 1)))
     axes = figure.subplots(panels, 1, sharex=True, squeeze=False)[:, 0]
     window = f"{style.rolling_window}-episode mean"
+    dashes = ("-", "--", ":", "-.")
     for index, (name, curve) in enumerate(curves.items()):
         color = f"C{index % 10}"
+        dash = dashes[(index // 10) % len(dashes)]  # the 10 colours repeat: change the dash
         ordered = curve.sort_values("episode")
         series = [("ttt", axes[0], 1.0 / SECONDS_PER_HOUR)]
         if with_return and "return" in ordered.columns:
@@ -144,7 +147,7 @@ def plot_training_curves(curves: Mapping[str, pd.DataFrame], path: Path | str, t
             values = ordered[column].astype(float) * scale
             rolling = values.rolling(style.rolling_window, min_periods=1).mean()
             ax.plot(ordered["episode"], values, color=color, alpha=0.25, linewidth=0.8)
-            ax.plot(ordered["episode"], rolling, color=color, linewidth=1.8,
+            ax.plot(ordered["episode"], rolling, color=color, linewidth=1.8, linestyle=dash,
                     label=f"{name} ({window})")
     axes[0].set_ylabel("TTT (veh·h)")
     if with_return:
@@ -152,7 +155,9 @@ def plot_training_curves(curves: Mapping[str, pd.DataFrame], path: Path | str, t
     axes[-1].set_xlabel("Training episode")
     for ax in axes:
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize="small")
+    # beside the panels, not over the curves (a study has a dozen of them)
+    figure.legend(*axes[0].get_legend_handles_labels(), loc="outside right upper",
+                  fontsize="small")
     figure.suptitle(title)
     return save_png(figure, path, style.dpi)
 
@@ -189,7 +194,7 @@ def plot_policy_evolution(ratios: Mapping[str, npt.ArrayLike], path: Path | str,
     """
     figure = _new_figure(style.width_in, style.height_in)
     draw_policy_evolution(figure.subplots(), ratios, interval_s, start_min)
-    figure.axes[0].set_title(title)
+    figure.suptitle(title)  # over the figure: the legend beside the axes narrows them
     return save_png(figure, path, style.dpi)
 
 
