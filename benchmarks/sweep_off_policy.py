@@ -78,6 +78,7 @@ def main() -> None:
     parser.add_argument("--alphas", type=float, nargs="+", default=[DEFAULT_ALPHA],
                         help="TransRL KL temperatures")
     parser.add_argument("--sigma", type=float, default=TrainConfig.sigma)
+    parser.add_argument("--sigma-kind", choices=("variance", "sd"), default=TrainConfig.sigma_kind)
     parser.add_argument("--val-seed", type=int, default=500)
     parser.add_argument("--val-episodes", type=int, default=10)
     parser.add_argument("--out", type=Path, default=Path("/tmp/sweep_off_policy"))
@@ -92,12 +93,14 @@ def main() -> None:
         hp = replace(OffPolicyHyperparameters(), updates_per_transition=ratio, tau=tau,
                      n_steps=n or None)
         config = TrainConfig(algo="transrl", episodes=args.episodes, beta=args.beta, seed=seed,
-                             alpha=alpha, sigma=args.sigma, ue_check=False)
+                             alpha=alpha, sigma=args.sigma, sigma_kind=args.sigma_kind,
+                             ue_check=False)
         out = args.out / f"s{seed}-a{alpha:g}-r{ratio:g}-t{tau:g}-n{n}"
         row = run_one(args.network, config, hp, out, val_seeds)
         rows.append(row)
         print(json.dumps(row), flush=True)
-    table = pd.DataFrame(rows).groupby(["alpha", "ratio", "tau", "n_steps"])[["train_ttt", "val_ttt"]]
+    groups = pd.DataFrame(rows).groupby(["alpha", "ratio", "tau", "n_steps"])
+    table = groups[["train_ttt", "val_ttt"]]
     print(json.dumps({"summary": table.mean().reset_index().to_dict("records")}))
     if args.references:
         first = args.out / f"s{args.seeds[0]}-a{args.alphas[0]:g}-r{args.ratios[0]:g}-" \
