@@ -44,6 +44,8 @@ class PlotStyle:
 
 
 DEFAULT_PLOT_STYLE = PlotStyle()
+#: Dash patterns cycled once the 10 default colours repeat (plots with many policies).
+LINE_STYLES = ("-", "--", ":", "-.")
 
 
 def _new_figure(width_in: float, height_in: float) -> Figure:
@@ -135,10 +137,9 @@ def plot_training_curves(curves: Mapping[str, pd.DataFrame], path: Path | str, t
     figure = _new_figure(style.width_in * wide, style.height_in * (1 + 0.6 * (panels - 1)))
     axes = figure.subplots(panels, 1, sharex=True, squeeze=False)[:, 0]
     window = f"{style.rolling_window}-episode mean"
-    dashes = ("-", "--", ":", "-.")
     for index, (name, curve) in enumerate(curves.items()):
         color = f"C{index % 10}"
-        dash = dashes[(index // 10) % len(dashes)]  # the 10 colours repeat: change the dash
+        dash = LINE_STYLES[(index // 10) % len(LINE_STYLES)]  # colours repeat: change the dash
         ordered = curve.sort_values("episode")
         series = [("ttt", axes[0], 1.0 / SECONDS_PER_HOUR)]
         if with_return and "return" in ordered.columns:
@@ -207,7 +208,6 @@ def draw_policy_evolution(ax: Any, ratios: Mapping[str, npt.ArrayLike], interval
         raise ValueError(f"interval_s must be positive, got {interval_s}")
     # beyond 10 policies the default colour cycle repeats: cycle the dash pattern with it
     colours = list(rcParams["axes.prop_cycle"].by_key()["color"])
-    dashes = ("-", "--", ":", "-.")
     for index, (name, raw) in enumerate(ratios.items()):
         values = np.asarray(raw, dtype=float)
         if values.ndim != 1 or values.size == 0:
@@ -218,7 +218,7 @@ def draw_policy_evolution(ax: Any, ratios: Mapping[str, npt.ArrayLike], interval
         edges = start_min + np.arange(values.size + 1) * (interval_s / 60.0)
         ax.stairs(values, edges, label=str(name), linewidth=1.8, baseline=None,
                   color=colours[index % len(colours)],
-                  linestyle=dashes[(index // len(colours)) % len(dashes)])
+                  linestyle=LINE_STYLES[(index // len(colours)) % len(LINE_STYLES)])
     ax.set_ylim(-0.03, 1.03)
     ax.set_xlabel("Time of day (min)" if start_min else "Time since start (min)")
     ax.set_ylabel("Share of flow on first path")
