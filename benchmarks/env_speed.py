@@ -11,6 +11,10 @@ different seeds per worker, as in training), next to the ceiling of the machine 
 speed-up of two identical raw ``sumo`` runs side by side. Prints one JSON object.
 
     python benchmarks/env_speed.py [--networks two-route corridor] [--repeats 5] [--episodes 8]
+                                   [--sumo-mode micro|meso]
+
+``--sumo-mode`` simulates in that model instead of the scenario's (the env and the replay alike;
+the worker throughput is then not measured, its workers would load the scenario's own mode).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import numpy as np
 
 from transrl_sumo.scenario import resolve_scenario
 from transrl_sumo.sumo import EnvConfig, RoutingEnv
+from transrl_sumo.sumo.options import simulation_options
 from transrl_sumo.sumo_home import sumo_binary
 
 
@@ -40,8 +45,8 @@ def _episode(env: RoutingEnv, action: np.ndarray, seed: int) -> dict:
     return info
 
 
-def env_vs_raw(name: str, repeats: int, seed: int) -> dict:
-    scenario = resolve_scenario(name)
+def env_vs_raw(name: str, repeats: int, seed: int, mode: str | None = None) -> dict:
+    scenario = resolve_scenario(name).with_mode(mode)
     env = RoutingEnv(scenario, EnvConfig(beta=0.1))
     action = np.full(env.action_space.shape, 0.5, dtype=np.float32)
     env_times, raw_times = [], []
@@ -55,8 +60,8 @@ def env_vs_raw(name: str, repeats: int, seed: int) -> dict:
         command = [sumo_binary("sumo"), "--net-file", str(scenario.network.net_file),
                    "--route-files", str(routes), "--begin", "0", "--step-length", "1",
                    "--end", str(scenario.timing.cutoff), "--seed", str(seed),
-                   *env.config.sumo.command_tail(), "--statistic-output", str(stats),
-                   "--tripinfo-output", "NUL"]
+                   *simulation_options(scenario.simulation), *env.config.sumo.command_tail(),
+                   "--statistic-output", str(stats), "--tripinfo-output", "NUL"]
         if env.session.detector_file is not None:
             command += ["--additional-files", str(env.session.detector_file)]
         for _ in range(repeats):
@@ -76,7 +81,8 @@ def env_vs_raw(name: str, repeats: int, seed: int) -> dict:
         raw_ttt = float(trips.get("totalTravelTime")) + float(trips.get("totalDepartDelay"))
     env.close()
     env_s, raw_s = statistics.median(env_times), statistics.median(raw_times)
-    return {"network": name, "vehicles": info["vehicles"], "simulated_s": info["end_time"],
+    return {"network": name, "mode": scenario.simulation.mode, "vehicles": info["vehicles"],
+            "simulated_s": info["end_time"],
             "env_episode_s": round(env_s, 4), "raw_sumo_episode_s": round(raw_s, 4),
             "overhead_ratio": round(env_s / raw_s, 3),
             "raw_sumo_simulation_clock_s": raw_clock,
@@ -113,10 +119,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--sumo-mode", choices=("micro", "meso"), default=None)
     args = parser.parse_args()
     results = []
     for name in args.networks:
-        row = env_vs_raw(name, args.repeats, args.seed)
+        row = env_vs_raw(name, args.repeats, args.seed, args.sumo_mode)
+        if args.sumo_mode is not None:
+            results.append(row)
+            continue
         one = throughput(name, 1, args.episodes)
         two = throughput(name, 2, args.episodes)
         row.update({"episodes_per_s_1_worker": round(one, 3),

@@ -49,3 +49,13 @@ def test_ci_runs_exactly_the_readme_test_command() -> None:
     command = match.group(1).strip()
     ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()
     assert ci[-1].strip() == command
+
+
+def test_bundled_networks_install_every_kind_of_scenario_file() -> None:
+    """What find_sources reads (signal programs and types too) is installed with a network."""
+    from fnmatch import fnmatch
+
+    patterns = _pyproject()["tool"]["setuptools"]["package-data"]["transrl_sumo.networks"]
+    for name in ("net.nod.xml", "net.edg.xml", "net.con.xml", "net.tll.xml", "net.typ.xml",
+                 "scenario.toml", "README.md"):
+        assert any(fnmatch(f"anaheim/{name}", p) for p in patterns), name

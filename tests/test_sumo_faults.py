@@ -1,4 +1,4 @@
-"""SUMO-facing faults: refused modes, SUMO's own error output, the GUI, temporary directories,
+"""SUMO-facing faults: refused options, SUMO's own error output, the GUI, temporary directories,
 and the SUMO loader driving the session directly (real SUMO, tiny scenario, each case fast)."""
 
 from __future__ import annotations
@@ -23,28 +23,32 @@ from transrl_sumo.sumo import EnvConfig, RoutingEnv, SumoOptions, SumoSession
 from transrl_sumo.sumo.loader import SumoLoader
 from transrl_sumo.sumo.session import WORKDIR_PREFIX
 
-# -- the mesoscopic mode is refused (its E1 loops give no observations) -------------------------
+# -- the model comes from the scenario: --mesosim and its options are refused in --sumo-args ----
 
 
-@pytest.mark.parametrize("args", [
-    "--mesosim true", "--mesosim=true", "--mesosim 1", "--mesosim=yes", "--mesosim",
-    "--mesosim --no-warnings true", "--meso-ltm true", "--no-warnings true --mesosim on",
+@pytest.mark.parametrize(("args", "option"), [
+    ("--mesosim true", "--mesosim"), ("--mesosim=true", "--mesosim"), ("--mesosim", "--mesosim"),
+    ("--mesosim false", "--mesosim"), ("--no-warnings true --mesosim on", "--mesosim"),
+    ("--meso-edgelength 50", "--meso-edgelength"),
+    ("--meso-junction-control=true", "--meso-junction-control"),
+    ("--meso-lane-queue false", "--meso-lane-queue"), ("--meso-tauff 1.7", "--meso-tauff"),
+    ("--meso-ltm true", "--meso-ltm"),
 ])
-def test_mesoscopic_mode_is_refused_in_one_line(args: str) -> None:
+def test_the_sumo_model_is_refused_in_passthrough_in_one_line(args: str, option: str) -> None:
     with pytest.raises(UsageError) as info:
         SumoOptions.from_string(args)
     text = str(info.value)
-    assert "mesoscopic mode is not supported yet" in text and "\n" not in text
-    assert text.startswith("SUMO option --meso")
+    assert text.startswith(f"SUMO option {option} ") and "\n" not in text
+    assert "[simulation]" in text
 
 
-@pytest.mark.parametrize("args", ["--mesosim false", "--mesosim=0", "--meso-edgelength 50"])
-def test_microscopic_runs_keep_their_detector_observations(args: str) -> None:
+@pytest.mark.parametrize("args", ["--meso-ltm false", "--meso-overtaking true"])
+def test_other_meso_options_pass_through(args: str) -> None:
     env = RoutingEnv(load_scenario(TINY), EnvConfig(sumo=SumoOptions.from_string(args)))
     env.reset(seed=0, options={"demand": "mean"})
     obs, *_ = env.step(np.array([1.0]))  # the 10 vehicles of interval 0, all over 'a'
     env.close()
-    assert round(obs[1] * 1800 / 60) >= 1  # some passed a's loop (meso would read 0)
+    assert round(obs[1] * 1800 / 60) >= 1  # some passed a's loop
     assert 0.5 < obs[3] <= 1.3  # and were measured at about a's speed limit
 
 

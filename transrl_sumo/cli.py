@@ -77,6 +77,7 @@ def cmd_networks(args: argparse.Namespace) -> None:
 def options_simulate(parser: argparse.ArgumentParser) -> list[Option]:
     from transrl_sumo.policies import AssignmentContext
     from transrl_sumo.policies.rollout import SimulateConfig
+    from transrl_sumo.scenario.model import SIMULATION_MODES
     from transrl_sumo.sumo.env import EnvConfig
 
     parser.add_argument("network", help=NETWORK_HELP)
@@ -87,6 +88,9 @@ def options_simulate(parser: argparse.ArgumentParser) -> list[Option]:
     parser.add_argument("--gui", action="store_true", help="run sumo-gui (needs a display)")
     parser.add_argument("--sumo-args", default="", metavar="ARGS",
                         help='extra SUMO options, e.g. "--statistic-output s.xml"')
+    parser.add_argument("--sumo-mode", choices=SIMULATION_MODES, default=None,
+                        help="SUMO's model, microscopic or mesoscopic (default: the scenario's "
+                        "[simulation] mode, micro if it has none)")
     return options + add_settings(parser, AssignmentContext, ["mismatch", "mismatch_seed"])
 
 
@@ -101,7 +105,7 @@ def cmd_simulate(args: argparse.Namespace) -> None:
     context = config(args, AssignmentContext)
     env_config = config(args, EnvConfig,
                         sumo=SumoOptions.from_string(args.sumo_args, gui=args.gui))
-    scenario = resolve_scenario(args.network)
+    scenario = resolve_scenario(args.network).with_mode(args.sumo_mode)
     env_config.check_scenario(scenario)
     policy = policy_from_spec(run.policy, scenario, context)
     env = RoutingEnv(scenario, env_config)
@@ -326,7 +330,8 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], list[Option]]
     "train": ("train TransRL, SAC or PPO on a network", options_train, cmd_train),
     "evaluate": ("compare policies on common random demand", options_evaluate, cmd_evaluate),
     "reproduce": ("run the whole study for a network", options_reproduce, cmd_reproduce),
-    "import": ("import a network (TNTP, MAC-POSTS) as a scenario directory", options_import,
+    "import": ("import a network (OSM, SUMO, TNTP, MAC-POSTS) as a scenario directory",
+               options_import,
                cmd_import),
 }
 

@@ -1,7 +1,8 @@
 """The network an importer has read, before it becomes a scenario directory.
 
-Every reader (:mod:`.tntp`, :mod:`.macposts`, later OSM and SUMO) turns its source files into one
-:class:`SourceNetwork`; one writer turns that into plain SUMO XML plus ``scenario.toml``. Units
+Every reader of a graph format (:mod:`.tntp`, :mod:`.macposts`) turns its source files into one
+:class:`SourceNetwork`; one writer turns that into plain SUMO XML plus ``scenario.toml``. (OSM and
+SUMO networks arrive as netconvert's plain XML instead: :mod:`.plain`.) Units
 are SI throughout, whatever the source used: metres (m), metres per second (m/s), vehicles per
 hour (veh/h), vehicles per kilometre (veh/km). Readers convert and say in
 :attr:`SourceNetwork.notes` which choices they made (these notes go into the scenario's README).

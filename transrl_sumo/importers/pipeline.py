@@ -25,6 +25,7 @@ from transrl_sumo.errors import ScenarioError, UsageError
 from transrl_sumo.importers.check import check_source
 from transrl_sumo.importers.config import ImportConfig
 from transrl_sumo.importers.network import plan_network
+from transrl_sumo.importers.plain import PlainSource, plan_plain
 from transrl_sumo.importers.plan import ImportPlan, plan_scenario
 from transrl_sumo.importers.registry import FORMATS
 from transrl_sumo.importers.writer import MARKER, WRITTEN_FILES, write_network, write_scenario
@@ -78,15 +79,21 @@ def import_network(format_name: str, sources: tuple[Path | str, ...], options: A
     out = Path(out)
     check_out(out)
     source = entry.read(sources, options)
-    check_source(source)
-    network = plan_network(source)
+    if not isinstance(source, PlainSource):
+        check_source(source)
     temporary = Path(tempfile.mkdtemp(prefix=f".{out.name}.import-", dir=out.resolve().parent))
     try:
         os.chmod(temporary, 0o777 & ~_umask())
-        write_network(network, temporary)
+        if isinstance(source, PlainSource):
+            notes = source.convert(temporary)
+        else:
+            network = plan_network(source)
+            write_network(network, temporary)
         built = _in_place_of(temporary, out, lambda: read_network(
             build_network(find_sources(temporary))))
-        plan = plan_scenario(source, network, built, config)
+        plan = (plan_plain(source, notes, built, temporary, config)
+                if isinstance(source, PlainSource) else
+                plan_scenario(source, network, built, config))
         write_scenario(plan, temporary, command_line(format_name, sources, options, config, out))
         _in_place_of(temporary, out, lambda: resolve_scenario(temporary))
         _move_into_place(temporary, out)
@@ -127,11 +134,17 @@ def command_line(format_name: str, sources: tuple[Path, ...], options: Any,
     for instance in (options, config):
         if instance is None:
             continue
-        for name in settings_of(type(instance)):
+        for name, (_, meta) in settings_of(type(instance)).items():
             value = getattr(instance, name)
             if value is None or isinstance(value, bool):
                 continue  # None: the option's default; no boolean options so far
-            words += ["--" + name.replace("_", "-"), str(value)]
+            flag = "--" + name.replace("_", "-")
+            if meta.repeat:  # a repeatable option (--routes)
+                words += [word for item in value for word in (flag, str(item))]
+            elif isinstance(value, tuple):  # a list option (--road-classes)
+                words += [flag, ",".join(map(str, value))]
+            else:
+                words += [flag, str(value)]
     return shlex.join([*words, "--out", str(out)])
 
 

@@ -33,6 +33,8 @@ class ImportPlan:
         ods: ODs with positive demand, in source order.
         controlled: ids of controlled ODs; observed: observed link ids.
         notes: the reader's conversion notes; choices: the importer's, one sentence each.
+        contents: README lines describing the network files (empty: the writer's own line
+            for ``net.nod.xml`` and ``net.edg.xml``).
     """
 
     name: str
@@ -48,6 +50,7 @@ class ImportPlan:
     observed: tuple[str, ...]
     notes: tuple[str, ...]
     choices: tuple[str, ...]
+    contents: tuple[str, ...] = ()
 
     @property
     def vehicles(self) -> float:

@@ -28,6 +28,8 @@ class PlannedOD:
         paths: edge-id tuples, shortest first.
         vehicles: vehicles over the horizon.
         where: (file, "line N") of the OD in the source, or None.
+        baseline: fixed path ratios of an uncontrolled OD (sum 1); None: all on the first
+            (shortest) path.
     """
 
     id: str
@@ -39,6 +41,7 @@ class PlannedOD:
     paths: tuple[tuple[str, ...], ...]
     vehicles: float
     where: tuple[Path, str] | None = None
+    baseline: tuple[float, ...] | None = None
 
 
 def controlled_ods(ods: Sequence[PlannedOD], count: int) -> frozenset[str]:

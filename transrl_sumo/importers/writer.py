@@ -20,7 +20,8 @@ from transrl_sumo.scenario.load import SCENARIO_FILE
 #: First line of every scenario.toml written by the importer.
 MARKER = "# written by transrl-sumo import; importing into this directory again replaces it"
 #: The files an import writes (a directory holding only these may be replaced).
-WRITTEN_FILES = ("net.nod.xml", "net.edg.xml", SCENARIO_FILE, "README.md")
+WRITTEN_FILES = ("net.nod.xml", "net.edg.xml", "net.con.xml", "net.tll.xml", "net.typ.xml",
+                 SCENARIO_FILE, "README.md")
 
 
 def write_network(network: NetworkPlan, directory: Path) -> None:
@@ -71,6 +72,8 @@ def scenario_toml(plan: ImportPlan) -> str:
                 "demand = [" + ", ".join(repr(float(r)) for r in od.demand) + "]",
                 "paths = [" + ", ".join(_strings(p) for p in od.paths) + "]",
                 f"controlled = {'true' if od.id in plan.controlled else 'false'}"]
+        if od.baseline is not None:
+            out.append("baseline = [" + ", ".join(repr(float(r)) for r in od.baseline) + "]")
     out += ["", "[observe]", f"links = {_strings(plan.observed)}"]
     for link in plan.links:
         params = [(k, v) for k, v in (("capacity", link.capacity),
@@ -88,8 +91,9 @@ def readme(plan: ImportPlan, command: str) -> str:
         f"Imported by `transrl-sumo import` from {plan.source}.", "",
         "Command line (every option explicit):", "", "```sh", command, "```", "",
         "## Contents", "",
-        f"- `net.nod.xml`, `net.edg.xml`: {len(plan.nodes)} nodes, {len(plan.links)} edges "
-        "(virtual origin/destination edges included).",
+        *(plan.contents or (f"- `net.nod.xml`, `net.edg.xml`: {len(plan.nodes)} nodes, "
+                            f"{len(plan.links)} edges (virtual origin/destination edges "
+                            "included).",)),
         f"- `scenario.toml`: {len(plan.ods)} ODs ({len(plan.controlled)} controlled), "
         f"{n_paths} paths, {len(plan.observed)} observed links, {plan.vehicles:.1f} vehicles "
         f"over the horizon of {plan.interval * plan.intervals} s.", "",

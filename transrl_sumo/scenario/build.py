@@ -27,18 +27,30 @@ NET_FILE = "network.net.xml"
 
 @dataclass(frozen=True)
 class NetworkSources:
-    """The plain-XML sources of a scenario network."""
+    """The plain-XML sources of a scenario network.
+
+    Attributes:
+        nodes, edges: ``*.nod.xml``, ``*.edg.xml``.
+        connections: optional ``*.con.xml``.
+        tllogics: optional ``*.tll.xml``: signal programs (netconvert's ``--tllogic-files``),
+            kept as netconvert's plain output writes them, so signalised junctions stay so.
+        types: optional ``*.typ.xml``: edge types the edges refer to (``--type-files``).
+    """
 
     nodes: Path
     edges: Path
     connections: Path | None = None
+    tllogics: Path | None = None
+    types: Path | None = None
 
     def files(self) -> tuple[Path, ...]:
-        return tuple(p for p in (self.nodes, self.edges, self.connections) if p is not None)
+        return tuple(p for p in (self.nodes, self.edges, self.connections, self.tllogics,
+                                 self.types) if p is not None)
 
 
 def find_sources(directory: Path) -> NetworkSources:
-    """Locate exactly one ``*.nod.xml``, one ``*.edg.xml`` and at most one ``*.con.xml``."""
+    """Locate exactly one ``*.nod.xml``, one ``*.edg.xml`` and at most one each of
+    ``*.con.xml``, ``*.tll.xml`` and ``*.typ.xml``."""
 
     def one(pattern: str, required: bool) -> Path | None:
         found = sorted(directory.glob(pattern))
@@ -54,7 +66,8 @@ def find_sources(directory: Path) -> NetworkSources:
     nodes = one("*.nod.xml", True)
     edges = one("*.edg.xml", True)
     assert nodes is not None and edges is not None
-    return NetworkSources(nodes=nodes, edges=edges, connections=one("*.con.xml", False))
+    return NetworkSources(nodes=nodes, edges=edges, connections=one("*.con.xml", False),
+                          tllogics=one("*.tll.xml", False), types=one("*.typ.xml", False))
 
 
 def _sumo_version() -> str:
@@ -68,14 +81,20 @@ def _sumo_version() -> str:
 
 
 def sources_hash(sources: NetworkSources) -> str:
-    """Cache key of a build: the netconvert options and the content of every source file."""
-    return cache_key(NETS, {
+    """Cache key of a build: the netconvert options and the content of every source file
+    (signal programs and types only when present, so that the key of a network without them
+    is what it was before they were supported)."""
+    payload = {
         "netconvert": list(NETCONVERT_OPTIONS),
         "sumo": _sumo_version(),
         "nodes": file_digest(sources.nodes),
         "edges": file_digest(sources.edges),
         "connections": None if sources.connections is None else file_digest(sources.connections),
-    })
+    }
+    for name, path in (("tllogics", sources.tllogics), ("types", sources.types)):
+        if path is not None:
+            payload[name] = file_digest(path)
+    return cache_key(NETS, payload)
 
 
 def build_network(sources: NetworkSources) -> Path:
@@ -99,8 +118,11 @@ def run_netconvert(sources: NetworkSources, output: Path) -> None:
     """
     command = [sumo_binary("netconvert"), "--node-files", str(sources.nodes),
                "--edge-files", str(sources.edges)]
-    if sources.connections is not None:
-        command += ["--connection-files", str(sources.connections)]
+    for option, path in (("--connection-files", sources.connections),
+                         ("--tllogic-files", sources.tllogics),
+                         ("--type-files", sources.types)):
+        if path is not None:
+            command += [option, str(path)]
     command += [*NETCONVERT_OPTIONS, "--output-file", str(output)]
     result = subprocess.run(command, capture_output=True, text=True, check=False)
     if result.returncode != 0:

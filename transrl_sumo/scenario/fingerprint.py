@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 from transrl_sumo.cache import cache_key, file_digest
 from transrl_sumo.scenario.build import find_sources
 from transrl_sumo.scenario.load import SCENARIO_FILE
-from transrl_sumo.scenario.model import Scenario
+from transrl_sumo.scenario.model import Scenario, SimulationSettings
 
 
 def scenario_fingerprint(scenario: Scenario) -> str:
@@ -15,4 +17,10 @@ def scenario_fingerprint(scenario: Scenario) -> str:
     on the scenario (solutions, UE episodes). File names count too, contents by SHA-256.
     """
     files = (scenario.directory / SCENARIO_FILE, *find_sources(scenario.directory).files())
-    return cache_key("scenario", {"files": [[p.name, file_digest(p)] for p in files]})
+    content: dict = {"files": [[p.name, file_digest(p)] for p in files]}
+    if scenario.simulation != SimulationSettings():
+        # the truth simulator's settings as simulated, which a command-line override
+        # (Scenario.with_mode) can make differ from the file; the default adds nothing, so
+        # the keys of micro scenarios stay what they were
+        content["simulation"] = asdict(scenario.simulation)
+    return cache_key("scenario", content)

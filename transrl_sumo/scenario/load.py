@@ -14,11 +14,13 @@ from typing import Any
 from transrl_sumo.errors import ScenarioError
 from transrl_sumo.scenario.build import build_network, find_sources
 from transrl_sumo.scenario.model import (
+    SIMULATION_MODES,
     Incident,
     LinkModelParams,
     ODPair,
     RoadNetwork,
     Scenario,
+    SimulationSettings,
     Timing,
 )
 from transrl_sumo.scenario.network import read_network
@@ -26,7 +28,8 @@ from transrl_sumo.scenario.paths import first_gap, k_shortest_paths, reachable
 
 SCENARIO_FILE = "scenario.toml"
 
-_TOP_KEYS = {"name", "description", "timing", "reward", "od", "observe", "links", "incident"}
+_TOP_KEYS = {"name", "description", "timing", "reward", "od", "observe", "links", "incident",
+             "simulation"}
 _TIMING_KEYS = {"interval", "intervals", "clearance"}
 _REWARD_KEYS = {"scale"}
 _OD_KEYS = {"id", "origin", "destination", "demand", "paths", "k", "max_overlap",
@@ -34,6 +37,8 @@ _OD_KEYS = {"id", "origin", "destination", "demand", "paths", "k", "max_overlap"
 _OBSERVE_KEYS = {"links"}
 _LINK_KEYS = {"capacity", "jam_density", "free_flow_speed", "discharge_capacity"}
 _INCIDENT_KEYS = {"id", "link", "start", "end", "lanes_closed", "speed"}
+_SIMULATION_KEYS = {"mode", "meso_edge_length", "meso_junction_control", "meso_lane_queue",
+                    "meso_tau_ff", "meso_tau_fj", "meso_tau_jf", "meso_tau_jj"}
 
 # Bounds on the numbers of scenario.toml and the network (each message names its bound).
 # They keep a typo (an extra zero, a unit mix-up) from being accepted silently or from
@@ -52,6 +57,10 @@ MAX_CAPACITY_VEH_H_LANE = 5000.0
 MAX_JAM_DENSITY_VEH_KM_LANE = 500.0
 #: Range of edge speed limits in the network and of ``free_flow_speed``, m/s (3.6-360 km/h).
 MIN_SPEED_M_S, MAX_SPEED_M_S = 1.0, 100.0
+#: Range of the mesoscopic segment length ``simulation.meso_edge_length``, m.
+MIN_MESO_EDGE_M, MAX_MESO_EDGE_M = 10.0, 10_000.0
+#: Range of the meso headways ``simulation.meso_tau_*``, s (36 000 to 360 veh/h per lane).
+MIN_MESO_TAU_S, MAX_MESO_TAU_S = 0.1, 10.0
 
 
 class _Reader:
@@ -183,6 +192,8 @@ def load_scenario(directory: Path | str) -> Scenario:
     reward = _Reader(file, top.raw("reward", {}), "reward", _REWARD_KEYS)
     reward_scale = (reward.number("scale", positive=True, maximum=MAX_REWARD_SCALE, unit=" veh")
                     if reward.has("scale") else None)  # None: the rule of sumo.reward
+    simulation = _read_simulation(_Reader(file, top.raw("simulation", {}), "simulation",
+                                          _SIMULATION_KEYS))
 
     sources = find_sources(directory)
     network = read_network(build_network(sources))
@@ -244,6 +255,7 @@ def load_scenario(directory: Path | str) -> Scenario:
         observed_links=observed,
         link_params=link_params,
         incidents=incidents,
+        simulation=simulation,
     )
 
 
@@ -258,6 +270,31 @@ def _read_timing(reader: _Reader) -> Timing:
                     f"({clearance} s) = {timing.cutoff} s exceeds {MAX_EPISODE_S} s (7 days, "
                     "the longest episode)")
     return timing
+
+
+def _read_simulation(reader: _Reader) -> SimulationSettings:
+    """``[simulation]``: the truth simulator's mode and, in meso, its model options."""
+    mode = reader.raw("mode", "micro")
+    if mode not in SIMULATION_MODES:
+        reader.fail(f"simulation.mode must be {' or '.join(map(repr, SIMULATION_MODES))}, "
+                    f"got {mode!r}")
+    default = SimulationSettings()
+    meso_keys = sorted(k for k in reader.table if k.startswith("meso_"))
+    if mode != "meso" and meso_keys:
+        reader.fail(f"simulation.{meso_keys[0]} only applies with mode = \"meso\"")
+    edge_length = reader.number("meso_edge_length", default.meso_edge_length, positive=True)
+    _check_range(reader, "simulation.meso_edge_length", edge_length, MIN_MESO_EDGE_M,
+                 MAX_MESO_EDGE_M, " m")
+    taus = {}
+    for name in ("meso_tau_ff", "meso_tau_fj", "meso_tau_jf", "meso_tau_jj"):
+        taus[name] = reader.number(name, getattr(default, name), positive=True)
+        _check_range(reader, f"simulation.{name}", taus[name], MIN_MESO_TAU_S, MAX_MESO_TAU_S,
+                     " s")
+    return SimulationSettings(
+        mode=mode, meso_edge_length=edge_length,
+        meso_junction_control=reader.boolean("meso_junction_control",
+                                             default.meso_junction_control),
+        meso_lane_queue=reader.boolean("meso_lane_queue", default.meso_lane_queue), **taus)
 
 
 def _check_edge_speeds(edges_file: Path, network: RoadNetwork) -> None:

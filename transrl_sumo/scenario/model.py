@@ -8,7 +8,7 @@ runtime: a :class:`Scenario` can be shared by the SUMO environment, the CTM and 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 
@@ -145,6 +145,49 @@ class Timing:
         return self.horizon + self.clearance
 
 
+#: Truth-simulator modes: SUMO's microscopic model (car following) or its mesoscopic one
+#: (queues per edge segment, much faster on large networks).
+SIMULATION_MODES = ("micro", "meso")
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """How SUMO, the true system, simulates this scenario (``[simulation]`` of scenario.toml).
+
+    Attributes:
+        mode: ``"micro"`` (default) or ``"meso"`` (SUMO's ``--mesosim``).
+        meso_edge_length: m, the longest segment an edge is cut into in meso
+            (``--meso-edgelength``; SUMO's default 98).
+        meso_junction_control: whether junctions in meso apply priorities and traffic lights
+            (``--meso-junction-control``); SUMO's default, false, lets every stream pass a
+            junction as if it had priority (traffic lights included).
+        meso_lane_queue: one queue per lane in meso (``--meso-lane-queue``) instead of one
+            per edge segment. Needed for an incident's lane closure to take capacity away
+            (with edge queues SUMO ignores a closed lane, eclipse-sumo/sumo#2622), but it
+            changes lane drops: on ``corridor`` everyone on the freeway gives 191.8 veh·h
+            with lane queues, 420.0 with edge queues, 370.6 in micro. Default false (SUMO's).
+        meso_tau_ff, meso_tau_fj, meso_tau_jf, meso_tau_jj: s, the meso model's headways
+            between a vehicle and its leader, free (f) or jammed (j) segments, e.g. ``jf`` out
+            of a jam into a free segment (``--meso-tauff`` ...; SUMO's defaults 1.13, 1.13,
+            1.73, 1.4). One lane carries at most 3600 / tau_ff veh/h in free flow (3186 by
+            default, far above the ~1800-2100 of SUMO's car-following model): the knob that
+            calibrates meso's capacities against micro's.
+    """
+
+    mode: str = "micro"
+    meso_edge_length: float = 98.0
+    meso_junction_control: bool = False
+    meso_lane_queue: bool = False
+    meso_tau_ff: float = 1.13
+    meso_tau_fj: float = 1.13
+    meso_tau_jf: float = 1.73
+    meso_tau_jj: float = 1.4
+
+    @property
+    def meso(self) -> bool:
+        return self.mode == "meso"
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything the truth simulation and the physics model need to know about a case study.
@@ -163,6 +206,20 @@ class Scenario:
     observed_links: tuple[str, ...]
     link_params: Mapping[str, LinkModelParams] = field(default_factory=dict)
     incidents: tuple[Incident, ...] = ()
+    simulation: SimulationSettings = SimulationSettings()
+
+    def with_mode(self, mode: str | None) -> Scenario:
+        """This scenario simulated in ``mode`` (``"micro"`` or ``"meso"``); None keeps its own.
+
+        Raises:
+            ValueError: on another mode.
+        """
+        if mode is None or mode == self.simulation.mode:
+            return self
+        if mode not in SIMULATION_MODES:
+            raise ValueError(f"unknown simulation mode {mode!r} (one of "
+                             f"{', '.join(SIMULATION_MODES)})")
+        return replace(self, simulation=replace(self.simulation, mode=mode))
 
     @property
     def used_links(self) -> tuple[str, ...]:

@@ -9,8 +9,10 @@ interval, until every vehicle arrived or the cut-off (``horizon + clearance``) i
 
 Observation (Box, float32, shape ``1 + 2 L`` for L observed links), all clipped to [0, 2]:
     ``[t / intervals, f_1/(lanes_1 * 1800 veh/h), ..., f_L/(...), v_1/vmax_1, ..., v_L/vmax_L]``
-with f the flow (veh/h) and v the mean speed (m/s) measured by E1 loops on every lane of each
-observed link over the last interval (see :meth:`SumoSession.detector_readings`).
+with f the flow (veh/h) and v the mean speed (m/s) of each observed link over the last
+interval (see :meth:`SumoSession.detector_readings`): in micro from E1 loops on every lane at
+mid-length, in meso (``[simulation] mode = "meso"``) the vehicles counted by SUMO's meso loop at
+mid-length and the link's space-mean speed. Same shape, units and scales in both modes.
 
 Action (Box [0, 1], float32): concatenated stick-breaking fractions of the controlled ODs
 (:class:`transrl_sumo.actions.ActionMap`). Values outside [0, 1] are clipped; NaN/inf raise.
@@ -93,11 +95,15 @@ class EnvConfig:
 
 def incident_problem(scenario: Scenario, names: tuple[str, ...]) -> str | None:
     """None if ``scenario`` has every incident named, else the problem in words."""
-    known = {incident.id for incident in scenario.incidents}
+    known = {incident.id: incident for incident in scenario.incidents}
+    simulation = scenario.simulation
     for name in names:
         if name not in known:
             return (f"names unknown incident {name!r} (scenario {scenario.name!r} has: "
                     f"{', '.join(sorted(known)) or 'none'})")
+        if simulation.meso and not simulation.meso_lane_queue and known[name].lanes_closed:
+            return (f"incident {name!r} closes lanes, which SUMO's meso model ignores without "
+                    "lane queues: set [simulation] meso_lane_queue = true in scenario.toml")
     return None
 
 
@@ -122,6 +128,9 @@ class RoutingEnv(gym.Env):
         except KeyError as exc:
             known = ", ".join(i.id for i in self.scenario.incidents) or "none"
             raise UsageError(f"unknown incident {exc.args[0]!r} (scenario has: {known})") from None
+        problem = incident_problem(self.scenario, self.config.incidents)
+        if problem is not None:
+            raise SettingError(EnvConfig, "incidents", problem)
         n_obs = 1 + 2 * len(self.scenario.observed_links)
         self.observation_space = gym.spaces.Box(0.0, OBSERVATION_HIGH, (n_obs,), np.float32)
         self.action_space = gym.spaces.Box(0.0, 1.0, (self.action_map.size,), np.float32)

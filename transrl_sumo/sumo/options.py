@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from transrl_sumo.errors import UsageError
+from transrl_sumo.scenario.model import SimulationSettings
 
 #: Options the session sets itself; passing them again would make SUMO fail or break the
 #: accounting (TTT assumes 1 s steps starting at 0), so they are refused in ``extra_args``.
@@ -16,9 +17,17 @@ RESERVED_OPTIONS = frozenset({
     "-b", "--begin", "-e", "--end", "--step-length", "--random", "-c", "--configuration-file",
 })
 
-#: Switches to SUMO's mesoscopic model, where E1 loops give no readings (every detector
-#: observation would be 0, with one libsumo error line per reading): refused for now.
-MESOSCOPIC_OPTIONS = frozenset({"--mesosim", "--meso-ltm"})
+#: SUMO's model and the meso options the scenario's ``[simulation]`` table sets
+#: (:func:`simulation_options`): refused in ``extra_args``, whatever their value, so that the
+#: mode has one source (scenario.toml, or ``--sumo-mode``) and SUMO never sees one twice.
+SIMULATION_OPTIONS = {
+    "--mesosim": "mode", "--meso-edgelength": "meso_edge_length",
+    "--meso-junction-control": "meso_junction_control", "--meso-lane-queue": "meso_lane_queue",
+    "--meso-tauff": "meso_tau_ff", "--meso-taufj": "meso_tau_fj", "--meso-taujf": "meso_tau_jf",
+    "--meso-taujj": "meso_tau_jj",
+}
+#: SUMO's experimental link transmission model inside meso: not supported.
+UNSUPPORTED_OPTIONS = frozenset({"--meso-ltm"})
 #: Values SUMO reads as false for a boolean option (case-insensitive).
 FALSE_VALUES = frozenset({"false", "0", "no", "off"})
 #: Options naming a file SUMO writes, besides every ``--*-output``.
@@ -38,8 +47,10 @@ class SumoOptions:
             are always bounded by the scenario's cut-off, so a gridlock cannot run forever.
         extra_args: expert passthrough appended to the command, e.g.
             ``("--statistic-output", "stats.xml")`` or ``("--time-to-teleport", "300")``. An
-            option given here replaces the project's default of the same name. The mesoscopic
-            model (``--mesosim``, ``--meso-ltm``) is refused: its detectors give no readings.
+            option given here replaces the project's default of the same name. The model
+            (``--mesosim``) and the meso options of ``[simulation]`` are refused: they come
+            from the scenario (:func:`simulation_options`); other ``--meso-*`` options
+            (e.g. ``--meso-overtaking``) pass through. ``--meso-ltm`` is refused.
         gui: run ``sumo-gui`` through TraCI instead of libsumo (needs a display).
     """
 
@@ -53,9 +64,13 @@ class SumoOptions:
             if name in RESERVED_OPTIONS:
                 raise UsageError(f"SUMO option {name} is set by transrl-sumo and cannot be passed "
                                  "through (use the corresponding transrl-sumo option)")
-            if name in MESOSCOPIC_OPTIONS and _switched_on(self.extra_args, i):
-                raise UsageError(f"SUMO option {name}: the mesoscopic mode is not supported yet "
-                                 "(its E1 detectors give no observations); run without it")
+            if name in SIMULATION_OPTIONS:
+                raise UsageError(f"SUMO option {name} is set from the scenario: use "
+                                 f"[simulation] {SIMULATION_OPTIONS[name]} in scenario.toml"
+                                 + (" or --sumo-mode micro|meso" if name == "--mesosim" else ""))
+            if name in UNSUPPORTED_OPTIONS and _switched_on(self.extra_args, i):
+                raise UsageError(f"SUMO option {name} is not supported (use [simulation] "
+                                 "mode = \"meso\" for SUMO's mesoscopic model)")
 
     @classmethod
     def from_string(cls, args: str, **kwargs: object) -> SumoOptions:
@@ -124,6 +139,19 @@ class SumoOptions:
             # discarded tripinfo output enables that without printing them on stdout.
             tail += ["--tripinfo-output", "NUL"]
         return tail + list(self.extra_args)
+
+
+def simulation_options(settings: SimulationSettings) -> list[str]:
+    """SUMO options of the scenario's ``[simulation]`` table: none in micro (SUMO's
+    default), ``--mesosim true`` and the meso model's options in meso."""
+    if not settings.meso:
+        return []
+    return ["--mesosim", "true", "--meso-edgelength", f"{settings.meso_edge_length:g}",
+            "--meso-junction-control", str(settings.meso_junction_control).lower(),
+            "--meso-lane-queue", str(settings.meso_lane_queue).lower(),
+            "--meso-tauff", f"{settings.meso_tau_ff:g}", "--meso-taufj",
+            f"{settings.meso_tau_fj:g}", "--meso-taujf", f"{settings.meso_tau_jf:g}",
+            "--meso-taujj", f"{settings.meso_tau_jj:g}"]
 
 
 def _switched_on(tokens: tuple[str, ...], i: int) -> bool:

@@ -17,7 +17,9 @@ Time accounting (step length 1 s, time starts at 0). After the step that execute
 to SUMO's ``totalTravelTime + totalDepartDelay``. The session reproduces this exactly: each step
 adds ``(#vehicles scheduled at or before t) - (#vehicles arrived so far, this step included)``
 veh·s. Waiting to be inserted counts (the insertion backlog), and vehicles still travelling
-at the cut-off are counted up to it.
+at the cut-off are counted up to it. The same holds in SUMO's mesoscopic model (``[simulation]
+mode = "meso"``, options from :func:`~transrl_sumo.sumo.options.simulation_options`), whose
+detector readings are described at :class:`_MesoReadings`.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from transrl_sumo.actions import interleave, largest_remainder
 from transrl_sumo.demand import departure_times
 from transrl_sumo.errors import SimulationError
 from transrl_sumo.scenario.model import Incident, Scenario
-from transrl_sumo.sumo.options import SumoOptions
+from transrl_sumo.sumo.options import SumoOptions, simulation_options
 from transrl_sumo.sumo_home import sumo_binary
 
 #: The live libsumo session of this process, if any (see module docstring).
@@ -50,6 +52,9 @@ _live_session: SumoSession | None = None
 
 VEHICLE_TYPE = "DEFAULT_VEHTYPE"
 DETECTOR_PREFIX = "transrl_e1_"
+#: Meso: one induction loop per observed link (SUMO's meso loops count the whole edge's
+#: segment, every lane), never reset during an episode (period: the cut-off + 1 s).
+MESO_DETECTOR_PREFIX = "transrl_meso_"
 #: Name prefix of a session's temporary directory (holds the detector file while it runs).
 WORKDIR_PREFIX = "transrl_sumo_"
 #: Connection attempts to sumo-gui, 1 s apart (TraCI's default, 60, relaunches sumo-gui on
@@ -173,6 +178,61 @@ def _require_display() -> None:
                           "set (run without --gui, or under xvfb-run)")
 
 
+class _MesoReadings:
+    """Detector readings in SUMO's mesoscopic model, per observed link and control interval.
+
+    Meso has no per-lane positions, and libsumo gives a meso induction loop's running
+    interval only (``getIntervalVehicleNumber``; the "last interval" getters are "not
+    applicable for meso"). So:
+
+    * **flow** (veh/h): vehicles counted by SUMO's meso induction loop at mid-length of the
+      link (it counts the vehicles entering that segment, all lanes) during the interval:
+      the difference of the never-reset loop's count between interval ends, x 3600 /
+      interval. Same unit and normalisation as micro's sum over lanes.
+    * **speed** (m/s): Edie's space-mean speed on the link over the interval,
+      sum_t n_t v_t / sum_t n_t with n_t the vehicles on the link after second t and v_t their
+      mean speed (``edge.getLastStepVehicleNumber`` / ``getLastStepMeanSpeed``): distance
+      driven on the link / time spent on it. Nobody on the link all interval: its speed
+      limit (free flow); vehicles standing all interval: 0.
+
+    Readings of the interval ending at ``k * interval`` are taken in the step that reaches
+    it; :attr:`last_flows` / :attr:`last_speeds` hold the last completed interval (zeros and
+    speed limits before the first).
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.links = scenario.observed_links
+        self.loops = [f"{MESO_DETECTOR_PREFIX}{link}_0" for link in self.links]
+        self.limits = np.array([scenario.network.edges[e].speed for e in self.links], float)
+        self.interval = scenario.timing.interval
+        self.vehicle_seconds = np.zeros(len(self.links))  # sum_t n_t, veh·s
+        self.distance = np.zeros(len(self.links))  # sum_t n_t v_t, veh·m
+        self.counted = np.zeros(len(self.links))  # loop counts up to the last interval end
+        self.last_flows = np.zeros(len(self.links))
+        self.last_speeds = self.limits.copy()
+
+    def sample(self, sim: Any) -> None:
+        """Add one second's vehicles and speeds on every observed link."""
+        count, speed = sim.edge.getLastStepVehicleNumber, sim.edge.getLastStepMeanSpeed
+        for i, link in enumerate(self.links):
+            n = count(link)
+            if n:
+                self.vehicle_seconds[i] += n
+                self.distance[i] += n * speed(link)
+
+    def close_period(self, sim: Any) -> None:
+        """Turn the running sums into the readings of the interval that just ended."""
+        counts = np.array([sim.inductionloop.getIntervalVehicleNumber(d) for d in self.loops],
+                          dtype=float)
+        self.last_flows = (counts - self.counted) * 3600.0 / self.interval
+        self.counted = counts
+        occupied = self.vehicle_seconds > 0
+        self.last_speeds = np.where(occupied, self.distance / np.maximum(self.vehicle_seconds,
+                                                                         1.0), self.limits)
+        self.vehicle_seconds[:] = 0.0
+        self.distance[:] = 0.0
+
+
 class SumoSession:
     """A SUMO simulation of one scenario; restartable for each episode."""
 
@@ -189,6 +249,7 @@ class SumoSession:
         self._original_speed: dict[str, float] = {}
         #: (vehicle id, route id, scheduled departure s) of every vehicle added this episode
         self.vehicles: list[tuple[str, str, int]] = []
+        self._meso = _MesoReadings(scenario) if scenario.simulation.meso else None
 
     # -- lifecycle -----------------------------------------------------------------------------
 
@@ -232,6 +293,8 @@ class SumoSession:
         self.now = 0
         self.ledger = TripLedger(cutoff=self.scenario.timing.cutoff)
         self.vehicles = []
+        if self._meso is not None:
+            self._meso = _MesoReadings(self.scenario)
         self._events = sorted(
             [(int(np.ceil(i.start)), i, True) for i in incidents]
             + [(int(np.ceil(i.end)), i, False) for i in incidents],
@@ -333,20 +396,25 @@ class SumoSession:
                    "--begin", "0", "--step-length", "1", "--seed", str(int(seed) % 2**31)]
         if self._detector_file is not None:
             command += ["--additional-files", str(self._detector_file)]
+        command += simulation_options(self.scenario.simulation)
         return command + self.options.command_tail()
 
     def _write_detectors(self, workdir: Path) -> Path | None:
-        """E1 loops at mid-length of every lane of every observed link, period = interval."""
+        """E1 loops at mid-length of every lane of every observed link, period = interval;
+        in meso one loop per observed link (on lane 0: a meso loop counts every lane) that
+        is never reset (period: the cut-off + 1 s), read as cumulative counts."""
         if not self.scenario.observed_links:
             return None
-        period = self.scenario.timing.interval
+        meso = self.scenario.simulation.meso
+        period = self.scenario.timing.cutoff + 1 if meso else self.scenario.timing.interval
+        prefix = MESO_DETECTOR_PREFIX if meso else DETECTOR_PREFIX
         lines = ["<additional>"]
         for link in self.scenario.observed_links:
             edge = self.scenario.network.edges[link]
-            for lane in range(edge.lanes):
+            for lane in range(1 if meso else edge.lanes):
                 lane_id = f"{link}_{lane}"
                 lines.append(
-                    f"  <inductionLoop id={quoteattr(DETECTOR_PREFIX + lane_id)} "
+                    f"  <inductionLoop id={quoteattr(prefix + lane_id)} "
                     f"lane={quoteattr(lane_id)} pos=\"{edge.length / 2:.2f}\" "
                     f"period=\"{period}\" file=\"NUL\"/>")
         lines.append("</additional>")
@@ -441,6 +509,8 @@ class SumoSession:
         scheduled_until = ledger.scheduled_until
         last_departure = int(np.flatnonzero(ledger.scheduled_at)[-1]) if ledger.scheduled else -1
         next_event = self._events[0][0] if self._events else None
+        sample = None if self._meso is None else self._meso.sample
+        interval = self.scenario.timing.interval
         t = self.now
         while t < until:
             if next_event is not None and t >= next_event:
@@ -452,6 +522,10 @@ class SumoSession:
             ledger.teleports += teleport_number()
             ledger.ttt += float(scheduled_until[t] - ledger.arrived)
             t += 1
+            if sample is not None:
+                sample(sim)
+                if t % interval == 0:
+                    self._meso.close_period(sim)
             if stop_when_done and ledger.arrived == ledger.scheduled and t > last_departure:
                 break
         self.now = t
@@ -475,10 +549,13 @@ class SumoSession:
     def detector_readings(self) -> tuple[np.ndarray, np.ndarray]:
         """Flow (veh/h) and mean speed (m/s) per observed link over the last completed period.
 
-        Speed is the count-weighted mean over lanes. When no vehicle passed: the link's speed
-        limit if the link is empty (free flow), 0 if vehicles are on it (a standing queue).
+        Micro: E1 loops at mid-length of every lane; speed is the count-weighted mean over
+        lanes. When no vehicle passed: the link's speed limit if the link is empty (free
+        flow), 0 if vehicles are on it (a standing queue). Meso: see :class:`_MesoReadings`.
         """
         sim = self._require()
+        if self._meso is not None:
+            return self._meso.last_flows.copy(), self._meso.last_speeds.copy()
         period = self.scenario.timing.interval
         flows, speeds = [], []
         for link in self.scenario.observed_links:
@@ -514,8 +591,8 @@ class SumoSession:
 
     @property
     def detector_file(self) -> Path | None:
-        """The additional file defining the E1 loops of the observed links (None without
-        observed links); it exists until :meth:`close`."""
+        """The additional file defining the E1 loops of the observed links (in meso one loop
+        per link, never reset; None without observed links); it exists until :meth:`close`."""
         self._create_workdir()
         return self._detector_file
 
