@@ -11,10 +11,21 @@ the paths with the largest remainders (ties: lower path index), so realised coun
 ratios to within one vehicle. **Interleaving** then orders them over the interval: vehicle i
 takes the path p (with vehicles left) that is furthest behind its share, i.e. maximises
 ``c_p (i+1)/n - assigned_p`` (ties: lower index), so paths are mixed evenly in time.
+
+**Sequential split** (en-route guidance, where the number of vehicles of an interval is not
+known in advance): vehicle m (1-based) takes the path furthest below the largest-remainder
+split of m vehicles (ties: the largest lag ``m r_p - assigned_p``, then the lower index). After
+every vehicle the counts *are* the largest-remainder split of the vehicles so far: always with
+two paths (that split never takes a vehicle away as m grows), with more paths except where it
+does (the Alabama paradox of largest remainder: about 5 % of the vehicles of random splits
+over 2-6 paths); then within about one vehicle of ``m r_p`` (measured on those splits: at
+most 0.92 vehicles with up to 4 paths, 1.05 with 6).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -111,3 +122,22 @@ def interleave(counts: np.ndarray) -> np.ndarray:
         order[i] = p
         assigned[p] += 1
     return order
+
+
+def next_path(assigned: Sequence[int], ratios: Sequence[float],
+              total: float | None = None) -> int:
+    """Path of the next vehicle of a sequential split (module docstring), given the vehicles
+    ``assigned`` so far per path and the ratios (>= 0, not all 0; ``total``: their numpy sum,
+    computed if not given). Plain Python (called once per guided vehicle, a few paths): the
+    same floating-point steps as :func:`largest_remainder`, so the same split."""
+    if total is None:
+        total = float(np.sum(np.asarray(ratios, dtype=float)))
+    m = sum(assigned) + 1
+    quotas = [m * r / total for r in ratios]
+    counts = [math.floor(q + 1e-9) for q in quotas]
+    short = m - sum(counts)
+    if short > 0:  # largest remainders first, ties: lower index
+        for p in sorted(range(len(quotas)), key=lambda p: (counts[p] - quotas[p], p))[:short]:
+            counts[p] += 1
+    return max(range(len(quotas)),
+               key=lambda p: (counts[p] - assigned[p], quotas[p] - assigned[p], -p))

@@ -77,7 +77,7 @@ def cmd_networks(args: argparse.Namespace) -> None:
 def options_simulate(parser: argparse.ArgumentParser) -> list[Option]:
     from transrl_sumo.policies import AssignmentContext
     from transrl_sumo.policies.rollout import SimulateConfig
-    from transrl_sumo.scenario.model import SIMULATION_MODES
+    from transrl_sumo.scenario.model import GUIDANCE_MODES, SIMULATION_MODES
     from transrl_sumo.sumo.env import EnvConfig
 
     parser.add_argument("network", help=NETWORK_HELP)
@@ -91,6 +91,10 @@ def options_simulate(parser: argparse.ArgumentParser) -> list[Option]:
     parser.add_argument("--sumo-mode", choices=SIMULATION_MODES, default=None,
                         help="SUMO's model, microscopic or mesoscopic (default: the scenario's "
                         "[simulation] mode, micro if it has none)")
+    parser.add_argument("--guidance", choices=GUIDANCE_MODES, default=None,
+                        help="where path ratios apply: at departure, or en route at each "
+                        "controlled OD's decision edge (default: the scenario's [guidance] "
+                        "mode, departure if it has none)")
     return options + add_settings(parser, AssignmentContext, ["mismatch", "mismatch_seed"])
 
 
@@ -105,7 +109,8 @@ def cmd_simulate(args: argparse.Namespace) -> None:
     context = config(args, AssignmentContext)
     env_config = config(args, EnvConfig,
                         sumo=SumoOptions.from_string(args.sumo_args, gui=args.gui))
-    scenario = resolve_scenario(args.network).with_mode(args.sumo_mode)
+    scenario = resolve_scenario(args.network).with_mode(args.sumo_mode).with_guidance(
+        args.guidance)
     env_config.check_scenario(scenario)
     policy = policy_from_spec(run.policy, scenario, context)
     env = RoutingEnv(scenario, env_config)

@@ -7,7 +7,7 @@ from dataclasses import asdict
 from transrl_sumo.cache import cache_key, file_digest
 from transrl_sumo.scenario.build import find_sources
 from transrl_sumo.scenario.load import SCENARIO_FILE
-from transrl_sumo.scenario.model import Scenario, SimulationSettings
+from transrl_sumo.scenario.model import GuidanceSettings, Scenario, SimulationSettings
 
 
 def scenario_fingerprint(scenario: Scenario) -> str:
@@ -23,4 +23,8 @@ def scenario_fingerprint(scenario: Scenario) -> str:
         # (Scenario.with_mode) can make differ from the file; the default adds nothing, so
         # the keys of micro scenarios stay what they were
         content["simulation"] = asdict(scenario.simulation)
+    if scenario.guidance != GuidanceSettings():
+        # likewise the guidance mode as simulated (Scenario.with_guidance can override it)
+        content["guidance"] = asdict(scenario.guidance)
     return cache_key("scenario", content)
+

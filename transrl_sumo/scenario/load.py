@@ -14,7 +14,9 @@ from typing import Any
 from transrl_sumo.errors import ScenarioError
 from transrl_sumo.scenario.build import build_network, find_sources
 from transrl_sumo.scenario.model import (
+    GUIDANCE_MODES,
     SIMULATION_MODES,
+    GuidanceSettings,
     Incident,
     LinkModelParams,
     ODPair,
@@ -22,6 +24,7 @@ from transrl_sumo.scenario.model import (
     Scenario,
     SimulationSettings,
     Timing,
+    decision_edge_problem,
 )
 from transrl_sumo.scenario.network import read_network
 from transrl_sumo.scenario.paths import first_gap, k_shortest_paths, reachable
@@ -29,7 +32,7 @@ from transrl_sumo.scenario.paths import first_gap, k_shortest_paths, reachable
 SCENARIO_FILE = "scenario.toml"
 
 _TOP_KEYS = {"name", "description", "timing", "reward", "od", "observe", "links", "incident",
-             "simulation"}
+             "simulation", "guidance"}
 _TIMING_KEYS = {"interval", "intervals", "clearance"}
 _REWARD_KEYS = {"scale"}
 _OD_KEYS = {"id", "origin", "destination", "demand", "paths", "k", "max_overlap",
@@ -39,6 +42,7 @@ _LINK_KEYS = {"capacity", "jam_density", "free_flow_speed", "discharge_capacity"
 _INCIDENT_KEYS = {"id", "link", "start", "end", "lanes_closed", "speed"}
 _SIMULATION_KEYS = {"mode", "meso_edge_length", "meso_junction_control", "meso_lane_queue",
                     "meso_tau_ff", "meso_tau_fj", "meso_tau_jf", "meso_tau_jj"}
+_GUIDANCE_KEYS = {"mode"}
 
 # Bounds on the numbers of scenario.toml and the network (each message names its bound).
 # They keep a typo (an extra zero, a unit mix-up) from being accepted silently or from
@@ -194,6 +198,8 @@ def load_scenario(directory: Path | str) -> Scenario:
                     if reward.has("scale") else None)  # None: the rule of sumo.reward
     simulation = _read_simulation(_Reader(file, top.raw("simulation", {}), "simulation",
                                           _SIMULATION_KEYS))
+    guidance_reader = _Reader(file, top.raw("guidance", {}), "guidance", _GUIDANCE_KEYS)
+    guidance = _read_guidance(guidance_reader)
 
     sources = find_sources(directory)
     network = read_network(build_network(sources))
@@ -208,6 +214,9 @@ def load_scenario(directory: Path | str) -> Scenario:
     duplicates = sorted({i for i in ids if ids.count(i) > 1})
     if duplicates:
         top.fail(f"duplicate od id {duplicates[0]!r}")
+    problem = decision_edge_problem(network, ods, guidance)
+    if problem is not None:
+        guidance_reader.fail(f"guidance.mode = \"en-route\": {problem}")
 
     observe = _Reader(file, top.raw("observe", {}), "observe", _OBSERVE_KEYS)
     observed = tuple(observe.strings("links", []))
@@ -256,6 +265,7 @@ def load_scenario(directory: Path | str) -> Scenario:
         link_params=link_params,
         incidents=incidents,
         simulation=simulation,
+        guidance=guidance,
     )
 
 
@@ -295,6 +305,15 @@ def _read_simulation(reader: _Reader) -> SimulationSettings:
         meso_junction_control=reader.boolean("meso_junction_control",
                                              default.meso_junction_control),
         meso_lane_queue=reader.boolean("meso_lane_queue", default.meso_lane_queue), **taus)
+
+
+def _read_guidance(reader: _Reader) -> GuidanceSettings:
+    """``[guidance]``: where path ratios take effect (departure or en route)."""
+    mode = reader.raw("mode", GuidanceSettings().mode)
+    if mode not in GUIDANCE_MODES:
+        reader.fail(f"guidance.mode must be {' or '.join(map(repr, GUIDANCE_MODES))}, "
+                    f"got {mode!r}")
+    return GuidanceSettings(mode=mode)
 
 
 def _check_edge_speeds(edges_file: Path, network: RoadNetwork) -> None:

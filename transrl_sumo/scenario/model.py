@@ -11,6 +11,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from transrl_sumo.errors import UsageError
+
 
 @dataclass(frozen=True)
 class Edge:
@@ -80,6 +82,22 @@ class ODPair:
     @property
     def n_paths(self) -> int:
         return len(self.paths)
+
+    @property
+    def decision_index(self) -> int:
+        """Position in every path of the OD's decision edge: the last edge of the longest
+        common prefix of its paths, where the paths split (0: they split at the origin; for
+        one path, its last edge)."""
+        shortest = min(len(p) for p in self.paths)
+        index = 0
+        while index + 1 < shortest and len({p[index + 1] for p in self.paths}) == 1:
+            index += 1
+        return index
+
+    @property
+    def decision_edge(self) -> str:
+        """The edge where the OD's paths split (see :attr:`decision_index`)."""
+        return self.paths[0][self.decision_index]
 
 
 @dataclass(frozen=True)
@@ -188,6 +206,57 @@ class SimulationSettings:
         return self.mode == "meso"
 
 
+#: Guidance modes: path ratios applied at departure (``vehicle.add`` with the route) or en
+#: route at each controlled OD's decision edge (``vehicle.setRoute``).
+GUIDANCE_MODES = ("departure", "en-route")
+#: Shortest decision edge in en-route guidance, s at its speed limit: every vehicle is on it
+#: at the end of at least one 1-s step, even at SUMO's largest default speed factor (2).
+MIN_DECISION_EDGE_S = 2.0
+
+
+@dataclass(frozen=True)
+class GuidanceSettings:
+    """Where a controlled OD's path ratios take effect (``[guidance]`` of scenario.toml).
+
+    Attributes:
+        mode: ``"departure"`` (default): a vehicle gets its path when it is inserted, by the
+            ratios of its scheduled departure interval. ``"en-route"``: a controlled OD whose
+            paths split after the origin (:attr:`ODPair.decision_edge`) departs on its first
+            path and is rerouted with ``setRoute`` on reaching the decision edge, by the ratios
+            of the interval in which it reaches it (variable message signs); ODs whose paths
+            split at the origin, and uncontrolled ODs, keep departure assignment.
+    """
+
+    mode: str = "departure"
+
+    @property
+    def en_route(self) -> bool:
+        return self.mode == "en-route"
+
+
+def en_route_ods(ods: tuple[ODPair, ...], settings: GuidanceSettings) -> tuple[int, ...]:
+    """Indices of the ODs guided at their decision edge: with en-route guidance, every
+    controlled OD with two or more paths that split after the origin."""
+    if not settings.en_route:
+        return ()
+    return tuple(i for i, od in enumerate(ods)
+                 if od.controlled and od.n_paths > 1 and od.decision_index > 0)
+
+
+def decision_edge_problem(network: RoadNetwork, ods: tuple[ODPair, ...],
+                          settings: GuidanceSettings) -> str | None:
+    """None if every en-route OD's decision edge takes at least :data:`MIN_DECISION_EDGE_S`
+    at its speed limit (so no vehicle passes it between two 1-s steps), else the problem."""
+    for i in en_route_ods(ods, settings):
+        edge = network.edges[ods[i].decision_edge]
+        if edge.free_flow_time < MIN_DECISION_EDGE_S:
+            return (f"od {ods[i].id!r}: decision edge {edge.id!r} (where its paths split) is "
+                    f"{edge.length:g} m long, shorter than {MIN_DECISION_EDGE_S:g} s at its "
+                    f"speed limit ({MIN_DECISION_EDGE_S * edge.speed:g} m): en-route guidance "
+                    "could miss vehicles there (use guidance mode \"departure\")")
+    return None
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything the truth simulation and the physics model need to know about a case study.
@@ -207,6 +276,7 @@ class Scenario:
     link_params: Mapping[str, LinkModelParams] = field(default_factory=dict)
     incidents: tuple[Incident, ...] = ()
     simulation: SimulationSettings = SimulationSettings()
+    guidance: GuidanceSettings = GuidanceSettings()
 
     def with_mode(self, mode: str | None) -> Scenario:
         """This scenario simulated in ``mode`` (``"micro"`` or ``"meso"``); None keeps its own.
@@ -220,6 +290,31 @@ class Scenario:
             raise ValueError(f"unknown simulation mode {mode!r} (one of "
                              f"{', '.join(SIMULATION_MODES)})")
         return replace(self, simulation=replace(self.simulation, mode=mode))
+
+    def with_guidance(self, mode: str | None) -> Scenario:
+        """This scenario guided in ``mode`` (``"departure"`` or ``"en-route"``); None keeps
+        its own.
+
+        Raises:
+            ValueError: on another mode.
+            UsageError: (one line) when en-route guidance cannot watch a decision edge
+                (:func:`decision_edge_problem`).
+        """
+        if mode is None or mode == self.guidance.mode:
+            return self
+        if mode not in GUIDANCE_MODES:
+            raise ValueError(f"unknown guidance mode {mode!r} (one of "
+                             f"{', '.join(GUIDANCE_MODES)})")
+        settings = GuidanceSettings(mode=mode)
+        problem = decision_edge_problem(self.network, self.ods, settings)
+        if problem is not None:
+            raise UsageError(f"--guidance {mode}: scenario {self.name!r}: {problem}")
+        return replace(self, guidance=settings)
+
+    @property
+    def en_route_ods(self) -> tuple[int, ...]:
+        """Indices of the ODs guided at their decision edge (:func:`en_route_ods`)."""
+        return en_route_ods(self.ods, self.guidance)
 
     @property
     def used_links(self) -> tuple[str, ...]:

@@ -3,7 +3,11 @@
 One step = one control interval. Before simulating interval t the action sets the path ratios
 of every controlled OD for the vehicles *departing* in t (uncontrolled ODs keep their baseline
 ratios); vehicles are split by largest remainder and inserted with their route
-(:mod:`transrl_sumo.actions`). The last step also runs the clearance period, interval by
+(:mod:`transrl_sumo.actions`). With en-route guidance (``[guidance] mode = "en-route"``) the
+ratios of interval t apply instead to a controlled OD's vehicles reaching its decision edge
+during t, where they are rerouted with ``setRoute`` (:mod:`transrl_sumo.sumo.guidance`); ODs
+whose paths split at the origin keep departure assignment. The last step also runs the
+clearance period, interval by
 interval, until every vehicle arrived or the cut-off (``horizon + clearance``) is reached;
 ``terminated`` is then True. An episode always has exactly ``scenario.timing.intervals`` steps.
 

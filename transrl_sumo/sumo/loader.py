@@ -8,7 +8,9 @@ ratios as given: no action encoding), simulates to the end of k, and after the l
 runs the clearance until every vehicle arrived or the cut-off. TTT and the end time come from
 the session's ledger; every vehicle's edge exit times from SUMO's ``--vehroute-output``
 (``exit-times``) build the cumulative counts per link; the origin queue of a vehicle spans
-its scheduled to its actual departure. Vehicle counts are rounded to integers.
+its scheduled to its actual departure. Vehicle counts are rounded to integers. With en-route
+guidance (``[guidance] mode = "en-route"``) the session applies interval k's ratios to the
+vehicles reaching their OD's decision edge in k, as in the env.
 
 libsumo allows one simulation per process: do not run a loading while another simulation of
 the same process is live.
@@ -25,7 +27,7 @@ import numpy as np
 from transrl_sumo.dta.loading import Loading, arrivals_per_interval
 from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.sumo.options import SumoOptions
-from transrl_sumo.sumo.session import SumoSession, route_id
+from transrl_sumo.sumo.session import SumoSession, prefix_routes, route_id
 
 
 class SumoLoader:
@@ -55,6 +57,10 @@ class SumoLoader:
                 path_index.append(p)
                 path_links.append(links)
                 self._route_links[route_id(od.id, p)] = links
+        for route, edges in prefix_routes(scenario).items():  # en route, until guided
+            queue = len(used) + self.origins.index(edges[0])
+            self._route_links[route] = np.array([queue] + [self._link_index[e] for e in edges],
+                                                dtype=np.int64)
         self.path_od = np.array(path_od, dtype=np.int64)
         self.path_index = np.array(path_index, dtype=np.int64)
         self.path_links = tuple(path_links)
@@ -96,7 +102,7 @@ class SumoLoader:
             vid = vehicle.get("id")
             depart = float(vehicle.get("depart"))
             departed[vid] = depart
-            route = vehicle.find("route")
+            route = _driven_route(vehicle)
             edges = route.get("edges").split()
             exit_times = [float(x) for x in (route.get("exitTimes") or "").split()]
             t = depart
@@ -129,3 +135,11 @@ class SumoLoader:
             ttt=float(ttt),
             arrivals_per_interval=arrivals_per_interval(
                 times, cumulative(arrivals), timing.interval, timing.intervals))
+
+
+def _driven_route(vehicle: ET.Element) -> ET.Element:
+    """The ``<route>`` a vehicle of ``--vehroute-output`` drove: its only one, or after an
+    en-route reroute the last of its ``<routeDistribution>`` (the replaced default route
+    comes first; the last lists the driven edges from the origin with their exit times)."""
+    route = vehicle.find("route")
+    return route if route is not None else vehicle.findall("routeDistribution/route")[-1]

@@ -19,7 +19,9 @@ adds ``(#vehicles scheduled at or before t) - (#vehicles arrived so far, this st
 veh·s. Waiting to be inserted counts (the insertion backlog), and vehicles still travelling
 at the cut-off are counted up to it. The same holds in SUMO's mesoscopic model (``[simulation]
 mode = "meso"``, options from :func:`~transrl_sumo.sumo.options.simulation_options`), whose
-detector readings are described at :class:`_MesoReadings`.
+detector readings are described at :class:`_MesoReadings`, and with en-route guidance
+(``[guidance] mode = "en-route"``, :mod:`transrl_sumo.sumo.guidance`), which changes routes, not
+the accounting.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from transrl_sumo.actions import interleave, largest_remainder
 from transrl_sumo.demand import departure_times
 from transrl_sumo.errors import SimulationError
 from transrl_sumo.scenario.model import Incident, Scenario
+from transrl_sumo.sumo.guidance import PREFIX, EnRouteGuidance
 from transrl_sumo.sumo.options import SumoOptions, simulation_options
 from transrl_sumo.sumo_home import sumo_binary
 
@@ -63,8 +66,16 @@ GUI_CONNECT_RETRIES = 10
 
 
 def route_id(od_id: str, path_index: int) -> str:
-    """SUMO route id of path ``path_index`` of OD ``od_id``."""
-    return f"{od_id}/{path_index}"
+    """SUMO route id of path ``path_index`` of OD ``od_id`` (``{od}/prefix`` for
+    :data:`~transrl_sumo.sumo.guidance.PREFIX`, the en-route departure route)."""
+    return f"{od_id}/prefix" if path_index == PREFIX else f"{od_id}/{path_index}"
+
+
+def prefix_routes(scenario: Scenario) -> dict[str, tuple[str, ...]]:
+    """Route id -> edges of the prefix route of every en-route OD (origin to decision edge)."""
+    return {route_id(scenario.ods[i].id, PREFIX):
+            scenario.ods[i].paths[0][: scenario.ods[i].decision_index + 1]
+            for i in scenario.en_route_ods}
 
 
 @dataclass
@@ -247,9 +258,14 @@ class SumoSession:
         self.ledger = TripLedger(cutoff=scenario.timing.cutoff)
         self._events: list[tuple[int, Incident, bool]] = []
         self._original_speed: dict[str, float] = {}
-        #: (vehicle id, route id, scheduled departure s) of every vehicle added this episode
+        #: (vehicle id, route id, scheduled departure s) of every vehicle added this episode;
+        #: with en-route guidance the route is ``{od}/prefix`` until the vehicle is guided at
+        #: its decision edge, then the path it was given
         self.vehicles: list[tuple[str, str, int]] = []
+        self._row: dict[str, int] = {}  # vehicle id -> index in self.vehicles
         self._meso = _MesoReadings(scenario) if scenario.simulation.meso else None
+        #: en-route guidance of this episode (None in departure mode or without en-route ODs)
+        self.guidance: EnRouteGuidance | None = None
 
     # -- lifecycle -----------------------------------------------------------------------------
 
@@ -293,8 +309,10 @@ class SumoSession:
         self.now = 0
         self.ledger = TripLedger(cutoff=self.scenario.timing.cutoff)
         self.vehicles = []
+        self._row = {}
         if self._meso is not None:
             self._meso = _MesoReadings(self.scenario)
+        self.guidance = EnRouteGuidance(self.scenario) if self.scenario.en_route_ods else None
         self._events = sorted(
             [(int(np.ceil(i.start)), i, True) for i in incidents]
             + [(int(np.ceil(i.end)), i, False) for i in incidents],
@@ -350,6 +368,8 @@ class SumoSession:
         for od in self.scenario.ods:
             for p, path in enumerate(od.paths):
                 sim.route.add(route_id(od.id, p), list(path))
+        for route, edges in prefix_routes(self.scenario).items():
+            sim.route.add(route, list(edges))
 
     def close(self) -> None:
         """End the simulation (SUMO writes its output files now) and remove the temporary
@@ -437,6 +457,10 @@ class SumoSession:
         scenario OD order), the order a route file would have, so a replay with the ``sumo``
         binary draws the same random vehicle parameters and reproduces the episode.
 
+        With en-route guidance, an en-route OD's vehicles all depart on the prefix route
+        (origin to decision edge) and ``ratios[i]`` apply to its vehicles reaching the
+        decision edge during interval ``k`` (:mod:`transrl_sumo.sumo.guidance`).
+
         Returns:
             The ratios applied, per OD id (as given, as floats).
 
@@ -454,12 +478,18 @@ class SumoSession:
             raise ValueError(f"vehicle counts must be non-negative integers, got {counts}")
         if not 0 <= k < timing.intervals:
             raise ValueError(f"interval {k} is outside 0..{timing.intervals - 1}")
-        interval = timing.interval
+        interval, guidance = timing.interval, self.guidance
         applied, batches = {}, []
         for i, od in enumerate(ods):
             n = int(counts[i])
             weights = _path_weights(od.id, od.n_paths, ratios[i], n)
-            paths = interleave(largest_remainder(n, weights)) if n else np.zeros(0, np.int64)
+            if guidance is not None and guidance.guides(i):
+                guidance.set_ratios(i, k, weights)
+                paths = np.full(n, PREFIX, dtype=np.int64)
+            elif n:
+                paths = interleave(largest_remainder(n, weights))
+            else:
+                paths = np.zeros(0, np.int64)
             departs = departure_times(n, k * interval, interval)
             batches += [(int(t), i, j, int(p))
                         for j, (t, p) in enumerate(zip(departs, paths, strict=True))]
@@ -476,6 +506,8 @@ class SumoSession:
                      tags: list[str]) -> None:
         """Insert vehicles in the given order: vehicle i of OD ``od_ids[i]`` takes path
         ``path_indices[i]`` at ``departs[i]`` (s) and is named ``{od_ids[i]}.{tags[i]}``.
+        Path :data:`~transrl_sumo.sumo.guidance.PREFIX` (en-route ODs only) departs on the
+        prefix route and is guided at the OD's decision edge.
 
         Vehicles enter on the best lane at the highest safe speed (``departLane="best"``,
         ``departSpeed="max"``).
@@ -484,13 +516,17 @@ class SumoSession:
         cutoff = self.scenario.timing.cutoff
         if len(departs) and (departs.min() < self.now or departs.max() >= cutoff):
             raise ValueError("departures must lie between now and the cut-off")
-        add = sim.vehicle.add
+        add, guidance = sim.vehicle.add, self.guidance
+        od_index = {od.id: i for i, od in enumerate(self.scenario.ods)}
         rows = zip(od_ids, path_indices.tolist(), departs.tolist(), tags, strict=True)
         for od_id, p, t, tag in rows:
             vehicle, route = f"{od_id}.{tag}", route_id(od_id, p)
             add(vehicle, route, typeID=VEHICLE_TYPE, depart=str(t), departLane="best",
                 departSpeed="max")
+            self._row[vehicle] = len(self.vehicles)
             self.vehicles.append((vehicle, route, t))
+            if p == PREFIX and guidance is not None:  # to be guided at its decision edge
+                guidance.expect(vehicle, od_index[od_id])
         self.ledger.schedule(np.asarray(departs, dtype=np.int64))
 
     def advance(self, until: int, stop_when_done: bool = False) -> None:
@@ -510,6 +546,7 @@ class SumoSession:
         last_departure = int(np.flatnonzero(ledger.scheduled_at)[-1]) if ledger.scheduled else -1
         next_event = self._events[0][0] if self._events else None
         sample = None if self._meso is None else self._meso.sample
+        observe = None if self.guidance is None else self._guide
         interval = self.scenario.timing.interval
         t = self.now
         while t < until:
@@ -521,6 +558,8 @@ class SumoSession:
             ledger.departed += departed_number()
             ledger.teleports += teleport_number()
             ledger.ttt += float(scheduled_until[t] - ledger.arrived)
+            if observe is not None:
+                observe(sim, t)
             t += 1
             if sample is not None:
                 sample(sim)
@@ -529,6 +568,15 @@ class SumoSession:
             if stop_when_done and ledger.arrived == ledger.scheduled and t > last_departure:
                 break
         self.now = t
+
+    def _guide(self, sim: Any, second: int) -> None:
+        """En-route guidance after the step that executed ``second``; record the paths."""
+        assert self.guidance is not None
+        ods = self.scenario.ods
+        for vehicle, od_index, path in self.guidance.observe(sim, second):
+            row = self._row[vehicle]
+            _, _, depart = self.vehicles[row]
+            self.vehicles[row] = (vehicle, route_id(ods[od_index].id, path), depart)
 
     def _apply_due_events(self, t: int) -> None:
         sim = self._require()
@@ -577,12 +625,19 @@ class SumoSession:
 
     def write_route_file(self, path: Path) -> None:
         """Write this episode's vehicles and routes as a SUMO route file (sorted by departure),
-        so the raw ``sumo`` binary can replay exactly the same demand (benchmarks, debugging)."""
+        so the raw ``sumo`` binary can replay exactly the same demand (benchmarks, debugging).
+
+        With en-route guidance each vehicle is written with the path it was given (from the
+        origin, assigned at departure; the prefix route if it never reached its decision
+        edge): the same paths, but not an exact replay (vehicles choose lanes upstream of the
+        decision edge for their final path)."""
         lines = ["<routes>"]
         for od in self.scenario.ods:
             for p, edges in enumerate(od.paths):
                 lines.append(f"  <route id={quoteattr(route_id(od.id, p))} "
                              f"edges={quoteattr(' '.join(edges))}/>")
+        for route, edges in prefix_routes(self.scenario).items():
+            lines.append(f"  <route id={quoteattr(route)} edges={quoteattr(' '.join(edges))}/>")
         for vehicle, route, depart in sorted(self.vehicles, key=lambda v: v[2]):  # stable
             lines.append(f"  <vehicle id={quoteattr(vehicle)} route={quoteattr(route)} "
                          f"depart=\"{depart}\" departLane=\"best\" departSpeed=\"max\"/>")
@@ -604,7 +659,9 @@ class SumoSession:
         """Vehicles now on any of ``links``, per route id (:func:`route_id`); read-only.
 
         A vehicle waiting to be inserted (scheduled before now, not yet in the network: the
-        insertion backlog) counts as on its departure edge.
+        insertion backlog) counts as on its departure edge. The route is the one recorded in
+        :attr:`vehicles` (with en-route guidance: ``{od}/prefix`` until the vehicle is
+        guided).
         """
         sim = self._require()
         wanted = set(links)
@@ -613,7 +670,7 @@ class SumoSession:
                 if sim.vehicle.getRoute(v)[0] in wanted]
         counts: dict[str, int] = {}
         for vehicle in ids:
-            route = sim.vehicle.getRouteID(vehicle)
+            route = self.vehicles[self._row[vehicle]][1]
             counts[route] = counts.get(route, 0) + 1
         return counts
 
