@@ -83,7 +83,7 @@ def test_solve_command_rejects_bad_options(tmp_path, capsys) -> None:
         (["--mismatch", "0.3:0.1"], "--mismatch needs 0 <= LOW <= HIGH < 1"),
         (["--demand", "tomorrow"], "--demand must be 'mean' or 'episode:SEED'"),
         (["--model", "sumo", "--mismatch", "0.1:0.2"], "--mismatch applies to the CTM"),
-        (["--dt", "60"], "breaks the CFL condition"),
+        (["--dt", "61"], "--dt must be a finite number in [0.1, 60], got 61.0"),
     ]:
         code = main(["solve", str(TINY), "--method", "so", "--out", str(tmp_path), *args])
         err = capsys.readouterr().err

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import TINY, tiny_toml
+from tests.ctm_dense_reference import dense_turn_out
 from transrl_sumo.ctm import CTMConfig, CTMNetwork, CTMResult, build_ctm, load
 from transrl_sumo.ctm.fundamental import mismatch_factors
 from transrl_sumo.ctm.network import MAX_LOADING_BYTES, check_network_memory
@@ -141,9 +142,12 @@ def test_mismatch_is_seeded_and_within_range() -> None:
 
 def test_bad_inputs_give_clear_errors() -> None:
     scenario = hand_scenario(BOTTLENECK, [["up", "bn", "down"]], [1000.0] * 2)
-    with pytest.raises(ScenarioError, match=r"dt = 30 s breaks the CFL condition on link "
-                                            r"'down' \(500.0 m < v\*dt = 750.0 m\); use dt <= 20"):
-        build_ctm(scenario, CTMConfig(dt=30.0))
+    # dt = 30 s: 'down' (500 m < v dt = 750 m) is short: one cell, free-flow time 30 s, not 20
+    coarse = build_ctm(scenario, CTMConfig(dt=30.0))
+    assert coarse.short_links == ("down",)
+    down = coarse.link_ids.index("down")
+    assert coarse.link_free_flow_time[down] == 30.0
+    assert coarse.arrays.links.first_cell[down] == coarse.arrays.links.last_cell[down]
     zero = [("up", "a", "b", 3000.0, 25.0, 2, 0.0)] + BOTTLENECK[1:]
     with pytest.raises(ScenarioError, match="'up': capacity and free-flow speed must be > 0"):
         build_ctm(hand_scenario(zero, [["up", "bn", "down"]], [1000.0]))
@@ -268,7 +272,7 @@ def _combined(arrays: list[np.ndarray]) -> str:
 def _network_arrays(network: CTMNetwork) -> list[np.ndarray]:
     """Every numeric array of the network, in the order the reference was recorded in."""
     a = network.arrays
-    return [*a.cells, a.links.internal_up, a.links.internal_down, *a.nodes, a.paths.turn_out,
+    return [*a.cells, a.links.internal_up, a.links.internal_down, *a.nodes, dense_turn_out(a),
             a.links.first_cell, a.links.last_cell, network.link_free_flow_time, network.path_od,
             network.path_index, a.paths.queue, *a.incidents, np.concatenate(network.path_links)]
 

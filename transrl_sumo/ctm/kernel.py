@@ -1,6 +1,12 @@
 """The compiled time loop of the path-based (multi-commodity) CTM.
 
-State ``n[c, p]``: vehicles of path p in cell c (origin queues are cells too). Each step:
+State ``n[s]``: vehicles in *slot* s, one slot per cell and path using that cell (origin queues
+are cells too): a sparse form of the dense ``n[cell, path]``, whose entries off a path are always
+zero. The slots of cell c are ``cell_ptr[c]:cell_ptr[c + 1]`` in increasing path order, and every
+sum over a cell's paths runs in that order, so the results are bit-for-bit those of the dense
+state (which adds the same numbers, plus exact zeros, in the same order). Memory and work per
+step are proportional to the number of slots, sum over paths of their cells, not to cells x
+paths. Each step:
 
 1. departures of the step join their origin queue;
 2. sending ``S_c`` and receiving ``R_c`` of every cell from its total occupancy;
@@ -9,15 +15,25 @@ State ``n[c, p]``: vehicles of path p in cell c (origin queues are cells too). E
    (:func:`~transrl_sumo.ctm.node_model.general_node_flows`) with turning fractions given by the
    path composition of each incoming cell and priorities equal to incoming capacities;
 4. each boundary flow is split over paths by their occupancy share of the upstream cell, which
-   keeps the paths' order (FIFO) at diverges;
-5. all flows are applied at once (explicit scheme) and cumulative counts are recorded.
+   keeps the paths' order (FIFO) at diverges; a slot's share goes to the slot of the same path in
+   the downstream cell (``SlotArrays.next``), or arrives at a sink;
+5. all flows are applied at once (explicit scheme) and cumulative counts are recorded: link by
+   link, its last cell first, so that a cell's update can read the old state of the cell
+   upstream of it in place; a cell across whose boundaries nothing moved is left as it is, and
+   every cell's total is summed once, when it changes (in path order, as the dense kernel did).
+
+Work per step is about one pass over the slots of the paths that carry demand (the loader drops
+the others, :func:`~transrl_sumo.ctm.loading.only_paths_with_demand`) plus the node model.
+Compiled with ``error_model="numpy"`` (no zero-division checks: every division is guarded by a
+positive denominator), which changes no result.
 
 The network is passed as one :class:`CTMArrays`, a named tuple of named tuples of arrays (numba
 compiles field access by name). Indices are positions in these arrays: cells ``0..C-1`` are road
 cells and ``C..C+O-1`` the origin queues; "links" in the cumulative counts are the road links
-``0..L-1`` followed by the O origin queues; nodes ``0..K-1``; paths ``0..P-1``; incidents
-``0..E-1``. Flows, capacities and storages are in vehicles per step or vehicles (one step is the
-CTM's ``dt`` seconds).
+``0..L-1`` followed by the O origin queues; nodes ``0..K-1``; paths ``0..P-1``; slots
+``0..S-1``; incidents ``0..E-1``. The cells of a link are consecutive, first to last. Flows,
+capacities and storages are in vehicles per step or vehicles (one step is the CTM's ``dt``
+seconds).
 """
 
 from __future__ import annotations
@@ -27,7 +43,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from transrl_sumo.ctm.node_model import EPS, node_flows_into
+from transrl_sumo.ctm.node_model import EPS, node_flows_block
 
 
 class CellArrays(NamedTuple):
@@ -60,10 +76,21 @@ class NodeArrays(NamedTuple):
 
 
 class PathArrays(NamedTuple):
-    """Where each path starts and which way it turns (int64)."""
+    """Where each path starts (int64)."""
 
     queue: np.ndarray  # (P,) origin queue cell of the path
-    turn_out: np.ndarray  # (K, P) local outgoing index of path p at node k, -1 if not there
+    queue_slot: np.ndarray  # (P,) the path's slot in that queue
+
+
+class SlotArrays(NamedTuple):
+    """The (cell, path) pairs that can hold vehicles, S of them (int64). Cell c's slots are
+    ``cell_ptr[c]:cell_ptr[c + 1]``, ordered by path; every cell of a link has the same paths."""
+
+    cell_ptr: np.ndarray  # (C + O + 1,) offsets into the slots
+    path: np.ndarray  # (S,) path of the slot
+    next: np.ndarray  # (S,) slot of the same path in the downstream cell, -1 into a sink
+    turn: np.ndarray  # (S,) local outgoing index at the downstream node (last cells, queues),
+    #                   -1 for slots of cells inside a link
 
 
 class IncidentArrays(NamedTuple):
@@ -83,10 +110,11 @@ class CTMArrays(NamedTuple):
     links: LinkArrays
     nodes: NodeArrays
     paths: PathArrays
+    slots: SlotArrays
     incidents: IncidentArrays
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_ctm(arrays, departures, n_steps, record_cells):
     """Simulate ``n_steps`` steps (or fewer, once the network is empty after the last departure).
 
@@ -110,7 +138,9 @@ def run_ctm(arrays, departures, n_steps, record_cells):
     internal_up, internal_down = links.internal_up, links.internal_down
     node_in_ptr, node_in = nodes.in_ptr, nodes.in_cells
     node_out_ptr, node_out = nodes.out_ptr, nodes.out_cells
-    path_queue, turn_out = arrays.paths.queue, arrays.paths.turn_out
+    path_queue, queue_slot = arrays.paths.queue, arrays.paths.queue_slot
+    slot_ptr, slot_path = arrays.slots.cell_ptr, arrays.slots.path
+    slot_next, slot_turn = arrays.slots.next, arrays.slots.turn
     incident_first, incident_last = arrays.incidents.first_cell, arrays.incidents.last_cell
     incident_start, incident_end = arrays.incidents.start, arrays.incidents.end
     incident_factor = arrays.incidents.factor
@@ -118,9 +148,15 @@ def run_ctm(arrays, departures, n_steps, record_cells):
     n_paths = departures.shape[1]
     n_links = link_first_cell.shape[0]
     n_nodes = node_in_ptr.shape[0] - 1
-    n = np.zeros((n_cells, n_paths))
-    inflow = np.zeros((n_cells, n_paths))
-    outflow = np.zeros((n_cells, n_paths))
+    n_slots = slot_path.shape[0]
+    n = np.zeros(n_slots)
+    # flows across nodes, per slot (out of a link's last cell / queue, into a first cell)
+    node_outflow = np.zeros(n_slots)
+    node_inflow = np.zeros(n_slots)
+    node_out_of = np.zeros(n_cells, dtype=np.bool_)  # cell has a node outflow this step
+    node_into = np.zeros(n_cells, dtype=np.bool_)  # cell has a node inflow this step
+    share_down = np.zeros(n_cells)  # share of the cell crossing its within-link boundary
+    flows_down = np.zeros(n_cells, dtype=np.bool_)  # ... if it carries a flow this step
     total = np.zeros(n_cells)
     sending = np.zeros(n_cells)
     receiving = np.zeros(n_cells)
@@ -130,12 +166,14 @@ def run_ctm(arrays, departures, n_steps, record_cells):
     arrived = np.zeros((n_steps + 1, n_paths))
     last_departure = departures.shape[0]
     occupancy = np.zeros((n_steps + 1 if record_cells else 1, n_cells))
-    # cell -> link (or queue) it starts / ends, for the cumulative counts
-    starts_link = np.full(n_cells, -1)
-    ends_link = np.full(n_cells, -1)
+    # the count column of each origin queue cell, and the queue cells
+    queue_column = np.full(n_cells, -1)
     for link in range(n_links):
-        starts_link[link_first_cell[link]] = link
-        ends_link[link_last_cell[link]] = link
+        queue_column[link_last_cell[link]] = link
+    is_queue = np.zeros(n_cells, dtype=np.bool_)
+    for p in range(n_paths):
+        is_queue[path_queue[p]] = True
+    queue_cells = np.flatnonzero(is_queue)
     # node work arrays, sized for the largest node and reused (views) at every node and step
     max_in, max_out = 1, 1
     for k in range(n_nodes):
@@ -159,21 +197,23 @@ def run_ctm(arrays, departures, n_steps, record_cells):
             factor = incident_factor[e] if incident_start[e] <= step < incident_end[e] else 1.0
             for c in range(incident_first[e], incident_last[e] + 1):
                 capacity[c] = cell_capacity[c] * factor
-        # 1. departures join the origin queues
+        # 1. departures join the origin queues (their totals are summed again below; every
+        # other cell's total was summed when the previous step was applied)
         if step < last_departure:
             for p in range(n_paths):
                 d = departures[step, p]
                 if d > 0.0:
-                    q = path_queue[p]
-                    n[q, p] += d
-                    entered[step + 1, ends_link[q]] += d
+                    n[queue_slot[p]] += d
+                    entered[step + 1, queue_column[path_queue[p]]] += d
+            for q in queue_cells:
+                s = 0.0
+                for i in range(slot_ptr[q], slot_ptr[q + 1]):
+                    s += n[i]
+                total[q] = s
         # 2. sending and receiving
         occupied = 0.0
         for c in range(n_cells):
-            s = 0.0
-            for p in range(n_paths):
-                s += n[c, p]
-            total[c] = s
+            s = total[c]
             occupied += s
             sending[c] = min(cell_send[c] * s, capacity[c])
             receiving[c] = min(capacity[c], cell_recv[c] * (cell_storage[c] - s))
@@ -181,30 +221,25 @@ def run_ctm(arrays, departures, n_steps, record_cells):
                 receiving[c] = 0.0
         if step >= last_departure and occupied < 1e-9:
             break
-        inflow[:, :] = 0.0
-        outflow[:, :] = 0.0
-        # 3a. within-link boundaries (1x1)
+        # 3a. within-link boundaries (1x1): the share of the upstream cell that moves on
         for m in range(internal_up.shape[0]):
             u = internal_up[m]
             y = min(sending[u], receiving[internal_down[m]])
-            if y > EPS:
-                share = y / total[u]
-                for p in range(n_paths):
-                    f = n[u, p] * share
-                    outflow[u, p] += f
-                    inflow[internal_down[m], p] += f
-        # 3b. nodes
+            flows_down[u] = y > EPS
+            if flows_down[u]:
+                share_down[u] = y / total[u]
+        # 3b. nodes (one set of buffers for all nodes: node k uses their leading n_in x n_out)
         for k in range(n_nodes):
             i0, i1 = node_in_ptr[k], node_in_ptr[k + 1]
             j0, j1 = node_out_ptr[k], node_out_ptr[k + 1]
             n_in, n_out = i1 - i0, j1 - j0
-            node_sending = sending_buf[:n_in]
-            turning = turning_buf[:n_in, :n_out]
-            priority = priority_buf[:n_in]
-            node_receiving = receiving_buf[:n_out]
-            flows = flows_buf[:n_in, :n_out]
-            node_sending[:] = 0.0
-            turning[:, :] = 0.0
+            any_demand = False
+            for ii in range(n_in):
+                ci = node_in[i0 + ii]
+                if total[ci] > EPS and sending[ci] > EPS:
+                    any_demand = True
+            if not any_demand:
+                continue
             upstream_congested = False
             for ii in range(n_in):
                 ci = node_in[i0 + ii]
@@ -212,59 +247,92 @@ def run_ctm(arrays, departures, n_steps, record_cells):
                     upstream_congested = True
             for jj in range(n_out):
                 cj = node_out[j0 + jj]
-                node_receiving[jj] = np.inf if cj < 0 else receiving[cj]
+                receiving_buf[jj] = np.inf if cj < 0 else receiving[cj]
                 # capacity drop: a queue upstream is discharged at the lower rate
-                if cj >= 0 and upstream_congested and cell_discharge[cj] < node_receiving[jj]:
-                    node_receiving[jj] = cell_discharge[cj]
-            any_demand = False
+                if cj >= 0 and upstream_congested and cell_discharge[cj] < receiving_buf[jj]:
+                    receiving_buf[jj] = cell_discharge[cj]
             for ii in range(n_in):
                 ci = node_in[i0 + ii]
-                priority[ii] = max(cell_capacity[ci], EPS)
+                priority_buf[ii] = max(cell_capacity[ci], EPS)
+                sending_buf[ii] = 0.0
+                for jj in range(n_out):
+                    turning_buf[ii, jj] = 0.0
                 if total[ci] > EPS and sending[ci] > EPS:
-                    node_sending[ii] = sending[ci]
-                    any_demand = True
-                    for p in range(n_paths):
-                        if n[ci, p] > 0.0:
-                            turning[ii, turn_out[k, p]] += n[ci, p] / total[ci]
-            if not any_demand:
-                continue
+                    sending_buf[ii] = sending[ci]
+                    for i in range(slot_ptr[ci], slot_ptr[ci + 1]):
+                        turning_buf[ii, slot_turn[i]] += n[i] / total[ci]
             if n_in == 1 and n_out == 1:
-                flows[0, 0] = min(node_sending[0], node_receiving[0])
+                flows_buf[0, 0] = min(sending_buf[0], receiving_buf[0])
             else:
-                node_flows_into(node_sending, turning, priority, node_receiving, flows,
-                                demand_buf[:n_in, :n_out], supply_buf[:n_out],
-                                active_buf[:n_in])
+                node_flows_block(n_in, n_out, sending_buf, turning_buf, priority_buf,
+                                 receiving_buf, flows_buf, demand_buf, supply_buf, active_buf)
             # 4. split every turning flow over the paths making that turn (occupancy shares)
             for ii in range(n_in):
                 ci = node_in[i0 + ii]
-                if node_sending[ii] <= 0.0:
+                if sending_buf[ii] <= 0.0:
                     continue
-                for p in range(n_paths):
-                    if n[ci, p] <= 0.0:
+                node_out_of[ci] = True
+                for i in range(slot_ptr[ci], slot_ptr[ci + 1]):
+                    if n[i] <= 0.0:
                         continue
-                    jj = turn_out[k, p]
-                    f = flows[ii, jj] * n[ci, p] / (turning[ii, jj] * total[ci])
-                    outflow[ci, p] += f
-                    cj = node_out[j0 + jj]
-                    if cj < 0:
-                        arrived[step + 1, p] += f
+                    jj = slot_turn[i]
+                    f = flows_buf[ii, jj] * n[i] / (turning_buf[ii, jj] * total[ci])
+                    node_outflow[i] += f
+                    target = slot_next[i]
+                    if target < 0:
+                        arrived[step + 1, slot_path[i]] += f
                     else:
-                        inflow[cj, p] += f
-        # 5. apply and count
-        for c in range(n_cells):
-            in_c = 0.0
-            out_c = 0.0
-            for p in range(n_paths):
-                value = n[c, p] + inflow[c, p] - outflow[c, p]
-                n[c, p] = value if value > 0.0 else 0.0
-                in_c += inflow[c, p]
-                out_c += outflow[c, p]
-            if starts_link[c] >= 0:
-                entered[step + 1, starts_link[c]] += in_c
-            if ends_link[c] >= 0:
-                exited[step + 1, ends_link[c]] += out_c
-            if record_cells:
-                occupancy[step + 1, c] = n[c].sum()
+                        node_inflow[target] += f
+                        node_into[node_out[j0 + jj]] = True
+        # 5. apply and count, link by link from its last cell up: a cell's update reads the
+        # old state of the cell upstream of it, whose slots line up with its own (offset up)
+        for link in range(n_links):
+            first, last = link_first_cell[link], link_last_cell[link]
+            for c in range(last, first - 1, -1):
+                into = node_into[c] if c == first else flows_down[c - 1]
+                out_of = node_out_of[c] if c == last else flows_down[c]
+                if not (into or out_of):
+                    continue  # nothing moves: state, total and counts stay as they are
+                b0, b1 = slot_ptr[c], slot_ptr[c + 1]
+                up = slot_ptr[c - 1] - b0 if c > first else 0
+                # a share of 0.0 adds an exact 0.0: the same as no flow
+                share_in = share_down[c - 1] if c > first and into else 0.0
+                share_out = share_down[c] if c < last and out_of else 0.0
+                s = 0.0
+                if first < c < last:  # inside a link: no node flows, no counts
+                    for i in range(b0, b1):
+                        value = n[i] + n[i + up] * share_in - n[i] * share_out
+                        n[i] = value if value > 0.0 else 0.0
+                        s += n[i]
+                    total[c] = s
+                    continue
+                in_c = 0.0
+                out_c = 0.0
+                for i in range(b0, b1):
+                    if c == first:
+                        f_in = node_inflow[i]
+                        node_inflow[i] = 0.0
+                    else:
+                        f_in = n[i + up] * share_in
+                    if c == last:
+                        f_out = node_outflow[i]
+                        node_outflow[i] = 0.0
+                    else:
+                        f_out = n[i] * share_out
+                    value = n[i] + f_in - f_out
+                    n[i] = value if value > 0.0 else 0.0
+                    in_c += f_in
+                    out_c += f_out
+                    s += n[i]
+                total[c] = s
+                if c == first:
+                    entered[step + 1, link] += in_c
+                    node_into[c] = False
+                if c == last:
+                    exited[step + 1, link] += out_c
+                    node_out_of[c] = False
+        if record_cells:
+            occupancy[step + 1] = total
     else:
         step = n_steps
     return entered, exited, arrived, step, occupancy

@@ -1,11 +1,20 @@
 """Discretise a scenario into cells, nodes and paths for the path-based CTM.
 
 Every link used by some path becomes a chain of ``n = floor(length / (v dt))`` cells of equal
-length ``L = length / n >= v dt`` (the CFL condition; a link shorter than ``v dt`` is rejected,
-naming the largest dt that would work). With L > v dt the sending and receiving functions use
-the exact ratios ``v dt / L`` and ``w dt / L``:
+length ``L = length / n >= v dt`` (the CFL condition). With L > v dt the sending and receiving
+functions use the exact ratios ``v dt / L`` and ``w dt / L``:
 
     S = min(v dt / L * n, Q dt),   R = min(Q dt, w dt / L * (kj L - n)).
+
+Short links (rule): a link shorter than ``v dt`` (``floor`` gives 0 cells) becomes ONE cell of
+length ``L = v dt``, as if it were exactly one free-flow step long: S = min(n, Q dt) (everything
+in it may leave in the next step), R = min(Q dt, (w / v) (kj v dt - n)), capacity Q unchanged.
+It is an ordinary cell of the kernel, so conservation and FIFO hold as everywhere. The
+approximation: its free-flow time is rounded UP from ``length / v`` to ``dt`` (error
+``dt - length / v`` in (0, dt) s per traversal, e.g. +0.95 s on Anaheim's ``171_170`` at
+dt = 5 s), its storage is ``kj v dt`` instead of ``kj length`` (a queue spills back over it a
+little later), and ``CTMNetwork.link_free_flow_time`` is ``dt`` for it (what the model does).
+Such links are listed in ``CTMNetwork.short_links``. A link needing several cells is unchanged.
 
 Capacity drop (optional, per link): the first cell of a link with a ``discharge_capacity``
 admits at most that many vehicles per step while an incoming cell at its upstream node is
@@ -17,8 +26,11 @@ cell of their link through the upstream node, so an insertion backlog is counted
 Destinations are sinks attached to the downstream node of the destination link.
 
 :func:`build_ctm` is a pipeline of small steps: check the inputs, fundamental diagrams (with the
-optional mismatch), cells per link (CFL), the memory a loading will need, road cells, origin
-queues, node topology, path routing (queues and turns) and incidents.
+optional mismatch), cells per link (CFL, short-link rule), the memory a loading will need, road
+cells, origin queues, node topology, path routing (queues, slots and turns) and incidents.
+
+Path state is sparse (see :mod:`transrl_sumo.ctm.kernel`): one slot per (cell, path using it),
+so memory and time grow with the total path length in cells, not with cells x paths.
 """
 
 from __future__ import annotations
@@ -37,6 +49,7 @@ from transrl_sumo.ctm.kernel import (
     LinkArrays,
     NodeArrays,
     PathArrays,
+    SlotArrays,
 )
 from transrl_sumo.errors import ScenarioError
 from transrl_sumo.scenario.model import Scenario, Timing
@@ -81,16 +94,22 @@ class CTMNetwork:
     config: CTMConfig
     link_ids: tuple[str, ...]  # (L,) road links, sorted
     link_fd: tuple[LinkFD, ...]  # (L,) fundamental diagrams as modelled (mismatch applied)
-    link_free_flow_time: np.ndarray  # (L + O,) s (0 for queues)
+    link_free_flow_time: np.ndarray  # (L + O,) s as modelled (0 for queues, dt if short)
     path_od: np.ndarray  # (P,) index of the path's OD in scenario.ods
     path_index: np.ndarray  # (P,) index of the path within its OD
     path_links: tuple[np.ndarray, ...]  # per path: link indices including its queue first
     arrays: CTMArrays  # what :func:`~transrl_sumo.ctm.kernel.run_ctm` simulates
+    short_links: tuple[str, ...] = ()  # links shorter than v dt: one cell of length v dt
 
     @property
     def n_cells(self) -> int:
         """Road cells and origin queues."""
         return len(self.arrays.cells.send)
+
+    @property
+    def n_slots(self) -> int:
+        """(cell, path) pairs holding state: the sum over paths of their cells and queue."""
+        return len(self.arrays.slots.path)
 
     @property
     def n_paths(self) -> int:
@@ -183,8 +202,8 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
     """Discretise ``scenario`` (see module docstring).
 
     Raises:
-        ScenarioError: if dt breaks the CFL condition on a link, a parameter is unusable, or a
-            loading would need more than :data:`MAX_LOADING_BYTES`.
+        ScenarioError: if the backward wave breaks the CFL condition on a link, a parameter is
+            unusable, or a loading would need more than :data:`MAX_LOADING_BYTES`.
     """
     config = config or CTMConfig()
     dt = config.dt
@@ -193,30 +212,35 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
     used, origins = list(scenario.used_links), list(scenario.origin_links)
     link_index = {link: i for i, link in enumerate(used)}  # road link id -> count column
     fds = _fundamental_diagrams(scenario, used, config)
-    cells_per_link = _cells_per_link(scenario, used, fds, dt, file)
+    cells_per_link, cell_lengths, short = _cells_per_link(scenario, used, fds, dt, file)
     check_loading_memory(scenario, dt, n_columns=len(used) + len(origins),
                          n_paths=len(_paths(scenario)),
                          n_cells=sum(cells_per_link) + len(origins))
-    road = _road_cells(scenario, used, fds, cells_per_link, dt)
+    road = _road_cells(used, fds, cells_per_link, cell_lengths, dt)
     queue_cells, queues = _origin_queues([fds[link_index[o]] for o in origins],
                                          n_road=len(road.cells.send), dt=dt)
     topology = _node_topology(scenario, used, origins, road, queue_cells)
     path_od, path_index, path_queue, path_links = _path_tables(scenario, link_index, origins,
                                                                queue_cells)
+    slots, queue_slot = _slots(scenario, link_index, road, path_queue, topology,
+                               n_cells=len(road.cells.send) + len(origins))
     arrays = CTMArrays(
         cells=_concatenate_cells(road.cells, queues),
         links=LinkArrays(first_cell=np.concatenate([road.first, queue_cells]),
                          last_cell=np.concatenate([road.last, queue_cells]),
                          internal_up=road.internal_up, internal_down=road.internal_down),
         nodes=topology.arrays(),
-        paths=PathArrays(queue=path_queue,
-                         turn_out=_turn_out(scenario, link_index, road.first, topology)),
+        paths=PathArrays(queue=path_queue, queue_slot=queue_slot),
+        slots=slots,
         incidents=_incidents(scenario, config, link_index, fds, road))
-    fft = [scenario.network.edges[link].length / fd.v for link, fd in zip(used, fds, strict=True)]
+    short_set = set(short)
+    fft = [dt if link in short_set else scenario.network.edges[link].length / fd.v
+           for link, fd in zip(used, fds, strict=True)]
     return CTMNetwork(
         scenario=scenario, config=config, link_ids=tuple(used), link_fd=tuple(fds),
         link_free_flow_time=np.array(fft + [0.0] * len(origins)),
-        path_od=path_od, path_index=path_index, path_links=path_links, arrays=arrays)
+        path_od=path_od, path_index=path_index, path_links=path_links, arrays=arrays,
+        short_links=tuple(short))
 
 
 def _check_inputs(scenario: Scenario, dt: float, file: Path) -> None:
@@ -250,15 +274,21 @@ def _fundamental_diagrams(scenario: Scenario, used: list[str],
 
 
 def _cells_per_link(scenario: Scenario, used: list[str], fds: list[LinkFD], dt: float,
-                    file: Path) -> list[int]:
-    """Number of cells of each used link: ``floor(length / (v dt))``, after checking that the
-    diagram is usable and that the free-flow and backward waves (m/s) cross at most one cell
-    (of length length / n, m) per step of ``dt`` s (CFL).
+                    file: Path) -> tuple[list[int], list[float], list[str]]:
+    """Cells of each used link, ``n = floor(length / (v dt))`` of length ``length / n`` (m), or
+    for a link shorter than ``v dt`` one cell of length ``v dt`` (the short-link rule of the
+    module docstring), after checking that the diagram is usable and that the backward wave
+    (m/s) crosses at most one cell per step of ``dt`` s (CFL).
+
+    Returns:
+        Cells per link, cell length per link (m), and the ids of the short links.
 
     Raises:
-        ScenarioError: naming the link and, for a CFL violation, the largest usable dt.
+        ScenarioError: naming the link.
     """
-    cells_per_link = []
+    cells_per_link: list[int] = []
+    cell_lengths: list[float] = []
+    short: list[str] = []
     for link, fd in zip(used, fds, strict=True):
         length = scenario.network.edges[link].length
         if fd.capacity <= 0 or fd.v <= 0:
@@ -268,15 +298,16 @@ def _cells_per_link(scenario: Scenario, used: list[str], fds: list[LinkFD], dt: 
                                 "veh/km must exceed the critical density "
                                 f"{fd.critical_density * 1000:.1f} veh/km")
         n = int(math.floor(length / (fd.v * dt) + 1e-9))
+        cell_length = length / n if n >= 1 else fd.v * dt
         if n < 1:
-            raise ScenarioError(file, f"CTM dt = {dt:g} s breaks the CFL condition on link "
-                                f"{link!r} ({length:.1f} m < v*dt = {fd.v * dt:.1f} m); use "
-                                f"dt <= {length / fd.v:.2f} s")
-        if fd.w * dt > length / n + 1e-9:
+            n = 1
+            short.append(link)
+        if fd.w * dt > cell_length + 1e-9:
             raise ScenarioError(file, f"link {link!r}: wave speed {fd.w:.1f} m/s exceeds the "
                                 "cell length per step (lower dt or raise the jam density)")
         cells_per_link.append(n)
-    return cells_per_link
+        cell_lengths.append(cell_length)
+    return cells_per_link, cell_lengths, short
 
 
 @dataclass(frozen=True)
@@ -296,17 +327,16 @@ class _RoadCells:
     internal_down: np.ndarray
 
 
-def _road_cells(scenario: Scenario, used: list[str], fds: list[LinkFD],
-                cells_per_link: list[int], dt: float) -> _RoadCells:
-    """Split each link into its cells of equal length (m) and give every cell its sending and
-    receiving ratios, capacity (veh per step), storage and critical occupancy (veh) and
-    discharge (veh per step; the link's drop applies to its first cell only)."""
+def _road_cells(used: list[str], fds: list[LinkFD], cells_per_link: list[int],
+                cell_lengths: list[float], dt: float) -> _RoadCells:
+    """Split each link into its cells of equal length (``cell_lengths``, m) and give every cell
+    its sending and receiving ratios, capacity (veh per step), storage and critical occupancy
+    (veh) and discharge (veh per step; the link's drop applies to its first cell only)."""
     first = np.cumsum([0] + cells_per_link[:-1]).astype(np.int64)
     last = first + np.array(cells_per_link, dtype=np.int64) - 1
     send, recv, cap, storage, critical, discharge = [], [], [], [], [], []
     internal_up, internal_down = [], []
-    for link, fd, n, c0 in zip(used, fds, cells_per_link, first, strict=True):
-        cell_length = scenario.network.edges[link].length / n
+    for fd, n, cell_length, c0 in zip(fds, cells_per_link, cell_lengths, first, strict=True):
         send += [fd.v * dt / cell_length] * n
         recv += [fd.w * dt / cell_length] * n
         cap += [fd.capacity * dt] * n
@@ -400,24 +430,48 @@ def _paths(scenario: Scenario) -> list[tuple[int, int, tuple[str, ...]]]:
     return [(i, p, path) for i, od in enumerate(scenario.ods) for p, path in enumerate(od.paths)]
 
 
-def _turn_out(scenario: Scenario, link_index: dict[str, int], first: np.ndarray,
-              topology: _Topology) -> np.ndarray:
-    """(K, P) local outgoing index taken by each path at each node it crosses (-1 elsewhere):
-    from its origin queue onto its first link, from link to link, into the sink."""
+def _slots(scenario: Scenario, link_index: dict[str, int], road: _RoadCells,
+           path_queue: np.ndarray, topology: _Topology,
+           n_cells: int) -> tuple[SlotArrays, np.ndarray]:
+    """The slots of the sparse state (:class:`SlotArrays`) and each path's slot in its queue.
+
+    Path g visits its origin queue, then every cell of its links in order; each visit is a
+    slot. Slots are numbered by cell, then by path, so a cell's slots are contiguous and in
+    path order. ``next`` links a visit to the path's following one (-1 after the last cell of
+    its last link: the sink); ``turn`` is the local outgoing index taken at the node where the
+    visit's cell ends (the queue's node is the upstream node of the path's first link), -1 for
+    cells inside a link.
+    """
     edges = scenario.network.edges
     node_index, outgoing = topology.index, topology.outgoing
-    paths = _paths(scenario)
-    turn_out = np.full((len(node_index), len(paths)), -1, dtype=np.int64)
-    for g, (_, _, path) in enumerate(paths):
-        # queue -> first link at the origin link's upstream node
+    first, last = road.first, road.last
+    cells: list[int] = []
+    turns: list[int] = []
+    lengths: list[int] = []
+    for g, (_, _, path) in enumerate(_paths(scenario)):
+        start = len(cells)
         k = node_index[edges[path[0]].from_node]
-        turn_out[k, g] = outgoing[k].index(int(first[link_index[path[0]]]))
-        for a, b in zip(path[:-1], path[1:], strict=True):
+        cells.append(int(path_queue[g]))
+        turns.append(outgoing[k].index(int(first[link_index[path[0]]])))
+        for a, b in zip(path, [*path[1:], None], strict=True):
+            i = link_index[a]
+            cells.extend(range(int(first[i]), int(last[i]) + 1))
+            turns.extend([-1] * int(last[i] - first[i]))
             k = node_index[edges[a].to_node]
-            turn_out[k, g] = outgoing[k].index(int(first[link_index[b]]))
-        k = node_index[edges[path[-1]].to_node]
-        turn_out[k, g] = outgoing[k].index(SINK)
-    return turn_out
+            turns.append(outgoing[k].index(SINK if b is None else int(first[link_index[b]])))
+        lengths.append(len(cells) - start)
+    visit_cell = np.array(cells, dtype=np.int64)
+    visit_path = np.repeat(np.arange(len(lengths), dtype=np.int64), lengths)
+    order = np.lexsort((visit_path, visit_cell))  # slot s holds visit order[s]
+    slot_of_visit = np.empty(len(order), dtype=np.int64)
+    slot_of_visit[order] = np.arange(len(order), dtype=np.int64)
+    starts = np.cumsum([0, *lengths[:-1]]).astype(np.int64)
+    next_visit = np.append(slot_of_visit[1:], -1)  # the visit after each, in path order
+    next_visit[starts[1:] - 1] = -1  # ... except after a path's last visit
+    cell_ptr = np.concatenate(([0], np.cumsum(np.bincount(visit_cell, minlength=n_cells))))
+    slots = SlotArrays(cell_ptr=cell_ptr.astype(np.int64), path=visit_path[order],
+                       next=next_visit[order], turn=np.array(turns, dtype=np.int64)[order])
+    return slots, slot_of_visit[starts]
 
 
 def _path_tables(scenario: Scenario, link_index: dict[str, int], origins: list[str],

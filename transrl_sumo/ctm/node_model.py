@@ -52,6 +52,16 @@ def node_flows_into(sending: np.ndarray, turning: np.ndarray, priority: np.ndarr
     ``demand`` (I, J), ``supply`` (J,) and ``active`` (I,), so the loading loop allocates
     nothing per node and step."""
     n_in, n_out = turning.shape
+    node_flows_block(n_in, n_out, sending, turning, priority, receiving, flows, demand, supply,
+                     active)
+
+
+@njit(cache=True)
+def node_flows_block(n_in: int, n_out: int, sending: np.ndarray, turning: np.ndarray,
+                     priority: np.ndarray, receiving: np.ndarray, flows: np.ndarray,
+                     demand: np.ndarray, supply: np.ndarray, active: np.ndarray) -> None:
+    """:func:`node_flows_into` on the leading ``n_in`` x ``n_out`` block of larger buffers
+    (the loading loop reuses one set of buffers for every node without taking views)."""
     for i in range(n_in):
         for j in range(n_out):
             flows[i, j] = 0.0

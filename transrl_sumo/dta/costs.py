@@ -21,6 +21,7 @@ departure interval is the mean over departure times spread evenly within the int
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,12 +97,15 @@ def _chain(loading: Loading, link_costs: np.ndarray, tau: np.ndarray, path: np.n
 
 def path_costs(loading: Loading, interval: float, intervals: int, n_paths_per_od: list[int],
                kind: str, tolerance: CongestionTolerance | None = None,
-               samples_per_interval: int | None = None) -> list[np.ndarray]:
+               samples_per_interval: int | None = None,
+               ods: Collection[int] | None = None) -> list[np.ndarray]:
     """Mean path cost per OD, departure interval and path (s): travel time or marginal cost.
 
     Args:
         kind: ``"travel_time"`` (DUE) or ``"marginal_cost"`` (SO).
         samples_per_interval: departure times per interval (default: one per grid step).
+        ods: indices of the ODs whose costs are wanted (default: all); the others are left at
+            0 (the solvers need only the controlled ODs: on a large network most are not).
     """
     tolerance = tolerance or CongestionTolerance()
     tau = link_travel_times(loading)
@@ -115,7 +119,10 @@ def path_costs(loading: Loading, interval: float, intervals: int, n_paths_per_od
     offsets = (np.arange(samples) + 0.5) * interval / samples
     departures = (np.arange(intervals)[:, None] * interval + offsets[None, :]).ravel()
     out = [np.zeros((intervals, n)) for n in n_paths_per_od]
+    wanted = None if ods is None else set(ods)
     for path, od, p in zip(loading.path_links, loading.path_od, loading.path_index, strict=True):
+        if wanted is not None and od not in wanted:
+            continue
         cost = _chain(loading, link_costs, tau, path, departures)
         out[od][:, p] = cost.reshape(intervals, samples).mean(axis=1)
     return out

@@ -149,6 +149,7 @@ def solve(loader: NetworkLoader, vehicles: np.ndarray, config: SolverConfig | No
     vehicles = np.asarray(vehicles, dtype=float)
     kind = "marginal_cost" if config.method == "so" else "travel_time"
     n_paths = [od.n_paths for od in scenario.ods]
+    controlled = [i for i, od in enumerate(scenario.ods) if od.controlled]
     started = time.perf_counter()
     x = free_flow_all_or_nothing(scenario)
     history: list[Iteration] = []
@@ -157,7 +158,7 @@ def solve(loader: NetworkLoader, vehicles: np.ndarray, config: SolverConfig | No
     for k in range(config.max_iterations):
         loading = loader.load(vehicles, x)
         costs = path_costs(loading, timing.interval, timing.intervals, n_paths, kind,
-                           config.tolerance)
+                           config.tolerance, ods=controlled)
         gap = relative_gap(scenario, vehicles, x, costs)
         record = Iteration(iteration=k, gap=gap, ttt=loading.ttt,
                            seconds=time.perf_counter() - started)
