@@ -36,7 +36,8 @@ LINKS = {"1_4": (2640, 0.5, 5400, 3), "4_5": (5280, 1.0, 3600, 2), "5_7": (5280,
 #: OD -> trips (veh) in tiny_trips.tntp
 TRIPS = {"1-2": 1500.0, "1-3": 200.0, "3-2": 100.0}
 #: the round trip's options: 3 intervals of 300 s, 40 % of the trips
-ROUND_TRIP = ("--horizon", "900", "--demand-scale", "0.4", "--clearance", "1800")
+ROUND_TRIP = ("--horizon", "900", "--demand-scale", "0.4", "--clearance", "1800",
+              "--connector-lanes", "capacity")
 
 
 def _import(out: Path, *options: str, net: Path = TINY / "tiny_net.tntp",
@@ -255,7 +256,7 @@ def test_anaheim_cut_units_lanes_demand_and_coordinates(tmp_path: Path) -> None:
     assert main(["import", "tntp", str(CUT / "anaheim-cut_net.tntp"),
                  str(CUT / "anaheim-cut_trips.tntp"), "--nodes",
                  str(CUT / "anaheim-cut_nodes.geojson"), "--demand-scale", "0.5",
-                 "--out", str(out)]) == 0
+                 "--connector-lanes", "capacity", "--out", str(out)]) == 0
     scenario = load_scenario(out)
     # units from <ORIGINAL HEADER>: Length (ft), Free Flow Time (min)
     for tail, head, capacity, length, fft, *_ in _tntp_links(CUT / "anaheim-cut_net.tntp"):
@@ -280,3 +281,118 @@ def test_anaheim_cut_units_lanes_demand_and_coordinates(tmp_path: Path) -> None:
     for a, b in (("1", "9"), ("2", "69"), ("10", "40")):
         assert math.dist(written[a], written[b]) == pytest.approx(
             _haversine(points[a], points[b]), rel=2e-3)
+
+
+def _cut_import(out: Path, *options: str) -> Path:
+    assert main(["import", "tntp", str(CUT / "anaheim-cut_net.tntp"),
+                 str(CUT / "anaheim-cut_trips.tntp"), "--nodes",
+                 str(CUT / "anaheim-cut_nodes.geojson"), *options, "--out", str(out)]) == 0
+    return out
+
+
+def _arterial_junctions(rows: list[list[str]], first_thru: int, freeway_speed: float
+                        ) -> set[str]:
+    """The signal rule recomputed from the TNTP rows: through nodes with no freeway link (speed
+    >= freeway_speed, connectors excepted) and links from >= 3 distinct nodes entering."""
+    upstream: dict[str, set[str]] = {}
+    freeway_nodes: set[str] = set()
+    for tail, head, _, length, fft, *_ in rows:
+        upstream.setdefault(head, set()).add(tail)
+        connector = min(int(tail), int(head)) < first_thru
+        if not connector and float(length) * FT / (float(fft) * 60) >= freeway_speed:
+            freeway_nodes |= {tail, head}
+    return {n for n, tails in upstream.items()
+            if int(n) >= first_thru and n not in freeway_nodes and len(tails) >= 3}
+
+
+def test_signal_rule_on_the_anaheim_cut(tmp_path: Path) -> None:
+    rows = _tntp_links(CUT / "anaheim-cut_net.tntp")
+    expected = _arterial_junctions(rows, 10, 17.9)
+    assert len(expected) >= 5  # the cut has signalised arterial junctions
+    out = _cut_import(tmp_path / "signals")
+    types = {n.get("id"): n.get("type")
+             for n in ET.parse(out / "net.nod.xml").getroot().iter("node")}
+    assert {n for n, t in types.items() if t == "traffic_light"} == expected
+    built = ET.parse(load_scenario(out).network.net_file).getroot()
+    assert {t.get("id") for t in built.iter("tlLogic")} == expected  # netconvert's programs
+    assert f"rule arterial: {len(expected)} junctions get a traffic light" in (
+        out / "README.md").read_text()
+    none = _cut_import(tmp_path / "none", "--signals", "none")
+    assert "traffic_light" not in (none / "net.nod.xml").read_text()
+
+
+def test_controlled_ods_have_a_freeway_and_an_arterial_path(tmp_path: Path) -> None:
+    out = _cut_import(tmp_path / "alternatives", "--controlled", "4")
+    scenario = load_scenario(out)
+    edges = scenario.network.edges
+    zones = {str(z) for z in range(1, 10)}
+
+    def freeway_share(path: tuple[str, ...]) -> float:
+        real = [edges[e] for e in path
+                if not ({edges[e].from_node, edges[e].to_node} & zones
+                        or e.startswith(("orig_", "dest_")))]
+        return sum(e.length for e in real if e.speed >= 17.9) / sum(e.length for e in real)
+
+    controlled = scenario.controlled_ods
+    assert len(controlled) == 4
+    for od in controlled:
+        shares = [freeway_share(p) for p in od.paths]
+        assert max(shares) - min(shares) >= 0.3 - 1e-9, (od.id, shares)
+    # the 4 are the ODs with most demand among those having such a pair
+    def genuine(od) -> bool:
+        shares = [freeway_share(p) for p in od.paths]
+        return len(shares) >= 2 and max(shares) - min(shares) >= 0.3 - 1e-9
+    ranked = sorted((od for od in scenario.ods if genuine(od)),
+                    key=lambda od: (-sum(od.demand), od.id))
+    assert {od.id for od in controlled} == {od.id for od in ranked[:4]}
+
+
+def test_connectors_are_no_wider_nor_faster_than_their_road(tmp_path: Path) -> None:
+    rows = _tntp_links(CUT / "anaheim-cut_net.tntp")
+    lane_rule = {f"{t}_{h}": max(1, math.floor(float(c) / 1800 + 0.5)) for t, h, c, *_ in rows}
+    speed = {f"{t}_{h}": float(length) * FT / (float(fft) * 60)
+             for t, h, _, length, fft, *_ in rows}
+    zone = {str(z) for z in range(1, 10)}
+    widest: dict[str, int] = {}
+    fastest: dict[str, float] = {}
+    for tail, head, *_ in rows:
+        if not {tail, head} & zone:
+            for node in (tail, head):
+                widest[node] = max(widest.get(node, 1), lane_rule[f"{tail}_{head}"])
+                fastest[node] = max(fastest.get(node, 0.0), speed[f"{tail}_{head}"])
+    scenario = load_scenario(_cut_import(tmp_path / "connectors"))
+    narrowed = 0
+    for tail, head, capacity, *_ in rows:
+        if not {tail, head} & zone:
+            continue
+        link = f"{tail}_{head}"
+        road = head if tail in zone else tail
+        edge = scenario.network.edges[link]
+        assert edge.lanes == min(lane_rule[link], widest[road]), link
+        assert edge.speed == pytest.approx(round(min(speed[link], fastest[road]), 2), abs=1e-9)
+        # the CTM capacity per lane is the lane rule's: capacity / lanes of the rule
+        assert scenario.link_params[link].capacity == pytest.approx(
+            float(capacity) / lane_rule[link])
+        narrowed += edge.lanes < lane_rule[link]
+    assert narrowed >= 3  # the cut has connectors wider than their roads
+
+
+def test_single_lane_connections_keep_every_movement(tmp_path: Path) -> None:
+    single = load_scenario(_cut_import(tmp_path / "single"))
+    own = load_scenario(_cut_import(tmp_path / "own", "--lane-connections", "netconvert"))
+
+    def targets(scenario) -> dict[tuple[str, str, str], list[str]]:
+        found: dict[tuple[str, str, str], list[str]] = {}
+        for c in ET.parse(scenario.network.net_file).getroot().iter("connection"):
+            if not c.get("from").startswith(":"):
+                found.setdefault((c.get("from"), c.get("fromLane"), c.get("to")), []).append(
+                    c.get("toLane"))
+        return found
+
+    assert any(len(lanes) > 1 for lanes in targets(own).values())  # netconvert's own
+    assert all(len(lanes) == 1 for lanes in targets(single).values())
+    assert set(targets(single)) == set(targets(own))  # every lane keeps every next edge
+    assert {e.id: e.successors for e in single.network.edges.values()} == {
+        e.id: e.successors for e in own.network.edges.values()}
+    assert (tmp_path / "single" / "net.con.xml").is_file()
+    assert not (tmp_path / "own" / "net.con.xml").exists()

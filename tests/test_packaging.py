@@ -59,3 +59,14 @@ def test_bundled_networks_install_every_kind_of_scenario_file() -> None:
     for name in ("net.nod.xml", "net.edg.xml", "net.con.xml", "net.tll.xml", "net.typ.xml",
                  "scenario.toml", "README.md"):
         assert any(fnmatch(f"anaheim/{name}", p) for p in patterns), name
+
+
+def test_every_file_of_the_bundled_networks_is_installed() -> None:
+    from fnmatch import fnmatch
+
+    patterns = _pyproject()["tool"]["setuptools"]["package-data"]["transrl_sumo.networks"]
+    files = [p.relative_to(ROOT / "networks").as_posix()
+             for p in (ROOT / "networks").rglob("*") if p.is_file()
+             and "__pycache__" not in p.parts]
+    assert "anaheim/net.con.xml" in files and "anaheim/scenario.toml" in files
+    assert [f for f in files if not any(fnmatch(f, p) for p in patterns)] == []

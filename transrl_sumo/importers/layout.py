@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import statistics
 from collections.abc import Iterable
+from dataclasses import replace
 
 from transrl_sumo.errors import UsageError
 from transrl_sumo.importers.model import SourceLink, SourceNode
@@ -64,5 +65,4 @@ def place_nodes(nodes: tuple[SourceNode, ...], links: tuple[SourceLink, ...]
     if all(n.x is not None and n.y is not None for n in nodes):
         return nodes, False
     positions = layout_nodes(nodes, links)
-    return tuple(SourceNode(id=n.id, x=positions[n.id][0], y=positions[n.id][1], zone=n.zone)
-                 for n in nodes), True
+    return tuple(replace(n, x=positions[n.id][0], y=positions[n.id][1]) for n in nodes), True

@@ -22,12 +22,15 @@ class SourceNode:
         id: the source's node id (as a string).
         x, y: planar coordinates, m (None: the source has none; the writer lays the graph out).
         zone: True for a zone (centroid) node that routes must not pass through.
+        signal: True for a junction the writer makes a traffic light (netconvert then
+            generates its signal program); False: a priority junction.
     """
 
     id: str
     x: float | None = None
     y: float | None = None
     zone: bool = False
+    signal: bool = False
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,8 @@ class SourceLink:
         capacity: veh/h per lane, None if the source gives none.
         jam_density: veh/km per lane, None if the source gives none.
         connector: True for a centroid connector or a virtual origin/destination link.
+        freeway: True for a freeway link (or freeway ramp) by the reader's rule; the importer
+            then gives ODs a path that avoids freeways where one exists (see :mod:`.plan`).
         where: (file, "line N") of the link in the source, for error messages (optional).
     """
 
@@ -55,6 +60,7 @@ class SourceLink:
     capacity: float | None = None
     jam_density: float | None = None
     connector: bool = False
+    freeway: bool = False
     where: tuple[Path, str] | None = None
 
 
@@ -91,6 +97,8 @@ class SourceNetwork:
         paths: optional given path sets per (origin, destination) node pair, each a tuple of
             link ids (e.g. MAC-POSTS ``path_table``); empty: the writer enumerates paths.
         notes: the reader's conversion choices, one sentence each, for the scenario's README.
+        single_lane_connections: the importer then lets every lane reach at most one lane of
+            each next edge (:mod:`.connections`); False: netconvert's own lane connections.
     """
 
     name: str
@@ -101,3 +109,4 @@ class SourceNetwork:
     demand_interval: float | None = None
     paths: dict[tuple[str, str], tuple[tuple[str, ...], ...]] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    single_lane_connections: bool = False

@@ -17,13 +17,14 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, TypeVar
 
 from transrl_sumo.errors import ScenarioError, UsageError
 from transrl_sumo.importers.check import check_source
 from transrl_sumo.importers.config import ImportConfig
+from transrl_sumo.importers.connections import CONNECTIONS_NOTE, single_lane_connections
 from transrl_sumo.importers.network import plan_network
 from transrl_sumo.importers.plain import PlainSource, plan_plain
 from transrl_sumo.importers.plan import ImportPlan, plan_scenario
@@ -89,11 +90,20 @@ def import_network(format_name: str, sources: tuple[Path | str, ...], options: A
         else:
             network = plan_network(source)
             write_network(network, temporary)
-        built = _in_place_of(temporary, out, lambda: read_network(
-            build_network(find_sources(temporary))))
+        built_file = _in_place_of(temporary, out, lambda: build_network(
+            find_sources(temporary)))
+        connections = (single_lane_connections(built_file)
+                       if getattr(source, "single_lane_connections", False) else None)
+        if connections is not None:  # rebuilt with one target lane per lane and next edge
+            (temporary / "net.con.xml").write_text(connections[0], encoding="utf-8")
+            built_file = _in_place_of(temporary, out, lambda: build_network(
+                find_sources(temporary)))
+        built = _in_place_of(temporary, out, lambda: read_network(built_file))
         plan = (plan_plain(source, notes, built, temporary, config)
                 if isinstance(source, PlainSource) else
                 plan_scenario(source, network, built, config))
+        if connections is not None:
+            plan = replace(plan, notes=(*plan.notes, CONNECTIONS_NOTE.format(connections[1])))
         write_scenario(plan, temporary, command_line(format_name, sources, options, config, out))
         _in_place_of(temporary, out, lambda: resolve_scenario(temporary))
         _move_into_place(temporary, out)

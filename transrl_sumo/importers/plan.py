@@ -3,11 +3,18 @@ into the scenario to write (:class:`ImportPlan`): timing, demand per interval, p
 ODs and observed links. No files are touched here.
 
 Units: s, m, m/s, veh/h (demand per interval), vehicles (totals).
+
+Arterial alternative: when the source marks freeway links (:attr:`.model.SourceLink.freeway`),
+every OD gets one more path, the shortest one with every freeway link's free-flow time
+multiplied by :data:`FREEWAY_PENALTY`, if its freeway share (freeway length / length of the
+non-connector links) is at least :data:`~.selection.MIN_FREEWAY_SHARE_GAP` below the lowest of
+the k paths'.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 from transrl_sumo.importers.check import fail
 from transrl_sumo.importers.config import STATIC_HORIZON_S, ImportConfig
@@ -15,11 +22,19 @@ from transrl_sumo.importers.model import SourceDemand, SourceLink, SourceNetwork
 from transrl_sumo.importers.network import NetworkPlan
 from transrl_sumo.importers.paths import RoutingGraph, k_paths, routing_graph
 from transrl_sumo.importers.profile import resample, source_horizon, spread_static
-from transrl_sumo.importers.selection import PlannedOD, controlled_ods, observed_links
+from transrl_sumo.importers.selection import (
+    MIN_FREEWAY_SHARE_GAP,
+    PlannedOD,
+    controlled_ods,
+    observed_links,
+)
 from transrl_sumo.importers.zones import VIRTUAL_LENGTH_M
 from transrl_sumo.scenario.load import MAX_PATHS
 from transrl_sumo.scenario.model import RoadNetwork
 from transrl_sumo.scenario.paths import first_gap
+
+#: Factor on freeway links' free-flow time in the search of an OD's arterial alternative.
+FREEWAY_PENALTY = 3.0
 
 
 @dataclass(frozen=True)
@@ -72,20 +87,29 @@ def plan_scenario(source: SourceNetwork, network: NetworkPlan, built: RoadNetwor
     intervals = horizon // interval
     routing = routing_graph(built, network.zones, frozenset(network.origin_edge.values()),
                             frozenset(network.destination_edge.values()))
+    freeway = frozenset(link.id for link in network.links if link.freeway)
+    share = _freeway_share(built, freeway, network.connectors)
+    arterial = (replace(routing, cost={e: c * FREEWAY_PENALTY if e in freeway else c
+                                       for e, c in routing.cost.items()}, _to_sink={})
+                if freeway else None)
     ods = []
     for entry in (d for d in source.demand if sum(d.rates) > 0):
         rates = _rates(source, entry, config, intervals)
         first, last = (network.origin_edge[entry.origin],
                        network.destination_edge[entry.destination])
+        paths = _paths(source, entry, routing, first, last, config)
+        if arterial is not None and (entry.origin, entry.destination) not in source.paths:
+            paths = _with_arterial(paths, arterial, first, last, share)
         ods.append(PlannedOD(
             id=f"{entry.origin}-{entry.destination}", origin_node=entry.origin,
             destination_node=entry.destination, origin=first, destination=last,
-            demand=rates, paths=_paths(source, entry, routing, first, last, config),
+            demand=rates, paths=paths,
             vehicles=sum(rates) * interval / 3600.0, where=entry.where))
-    controlled = controlled_ods(ods, config.controlled)
+    controlled = controlled_ods(ods, config.controlled, {
+        od.id: tuple(map(share, od.paths)) for od in ods} if freeway else None)
     observed = observed_links(ods, controlled, network.connectors, config.observe)
     choices = _choices(source, config, horizon, network.laid_out, ods, controlled, observed,
-                       _missing_movements(built))
+                       _missing_movements(built), bool(freeway))
     return ImportPlan(
         name=config.name or source.name,
         description=f"Imported from {source.source}: {len(source.nodes)} nodes, "
@@ -140,6 +164,30 @@ def _paths(source: SourceNetwork, entry: SourceDemand, routing: RoutingGraph, fi
     return paths
 
 
+def _freeway_share(built: RoadNetwork, freeway: frozenset[str], connectors: frozenset[str]
+                   ) -> Callable[[tuple[str, ...]], float]:
+    """path -> freeway length / length of its non-connector edges (0 for none)."""
+    def share(path: tuple[str, ...]) -> float:
+        real = [built.edges[e].length for e in path if e not in connectors]
+        fast = sum(built.edges[e].length for e in path if e in freeway)
+        return fast / sum(real) if real else 0.0
+    return share
+
+
+def _with_arterial(paths: tuple[tuple[str, ...], ...], arterial: RoutingGraph, first: str,
+                   last: str, share: Callable[[tuple[str, ...]], float]
+                   ) -> tuple[tuple[str, ...], ...]:
+    """``paths`` and, if it is a genuine alternative, the OD's arterial path (module doc)."""
+    if len(paths) >= MAX_PATHS:
+        return paths
+    found = k_paths(arterial, first, last, 1, 1.0)
+    if not found or found[0] in paths:
+        return paths
+    if share(found[0]) > min(map(share, paths)) - MIN_FREEWAY_SHARE_GAP + 1e-12:
+        return paths
+    return (*paths, found[0])
+
+
 def _missing_movements(built: RoadNetwork) -> tuple[int, int]:
     """(movements netconvert did not build, movements): pairs of edges meeting at a junction,
     immediate reversals (a -> b, b -> a) not counted."""
@@ -157,7 +205,7 @@ def _missing_movements(built: RoadNetwork) -> tuple[int, int]:
 
 def _choices(source: SourceNetwork, config: ImportConfig, horizon: int, laid_out: bool,
              ods: list[PlannedOD], controlled: frozenset[str], observed: tuple[str, ...],
-             movements: tuple[int, int]) -> tuple[str, ...]:
+             movements: tuple[int, int], freeways: bool) -> tuple[str, ...]:
     given = sum(1 for od in ods if (od.origin_node, od.destination_node) in source.paths)
     dropped = sum(1 for d in source.demand if sum(d.rates) <= 0)
     choices = [
@@ -176,14 +224,22 @@ def _choices(source: SourceNetwork, config: ImportConfig, horizon: int, laid_out
         f"degrees or more, so no path uses one ({movements[0]} of the {movements[1]} movements "
         "between edges here)."
         + (f" {given} OD(s) use the source's own paths." if given else ""),
+        *((f"Arterial alternatives: every OD gets one more path, the shortest path with "
+           f"freeway free-flow times x {FREEWAY_PENALTY:g}, if its "
+           f"freeway share (freeway length / non-connector length) is at least "
+           f"{MIN_FREEWAY_SHARE_GAP:g} below every other path's "
+           f"({sum(len(od.paths) for od in ods)} paths in all).",) if freeways else ()),
         f"Controlled: the {config.controlled} OD(s) with most demand among those with at least "
-        f"2 paths ({len(controlled)} found).",
+        "2 paths" + (f" whose freeway shares differ by at least {MIN_FREEWAY_SHARE_GAP:g} "
+                     "(a genuine freeway/arterial alternative)" if freeways else "")
+        + f" ({len(controlled)} found).",
         f"Observed: the {config.observe} link(s) with the most mean demand on shortest paths, "
         f"among the non-connector links of controlled paths ({len(observed)} found).",
         "Uncontrolled ODs keep a fixed baseline split: all on their shortest path (a user "
         "equilibrium baseline is computed by a command of its own).",
         "Edge lengths and speeds are written explicitly in net.edg.xml, rounded to 0.01 m and "
-        "0.01 m/s (the precision of SUMO's network files); nodes are priority junctions.",
+        "0.01 m/s (the precision of SUMO's network files); nodes are priority junctions "
+        "unless the conversion notes above give them traffic lights.",
     ]
     if laid_out:
         choices.append("The source has no node coordinates: nodes are placed by a spring layout "

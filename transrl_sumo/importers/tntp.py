@@ -21,6 +21,17 @@ Conversion rules (all go into the scenario's README through :attr:`SourceNetwork
 - Zones: nodes below FIRST THRU NODE are zones (never passed through); links touching one are
   centroid connectors. ``b``, ``power``, ``toll`` and ``link_type`` are not used.
 - Trips: intrazonal and zero entries are dropped.
+- Freeways: a link that is not a connector and has a speed >= ``--freeway-speed`` (default
+  17.9 m/s = 40 mph; Anaheim: freeways 24.6 m/s, freeway-to-freeway ramps 20.1 m/s,
+  arterials and on/off ramps 13.4 m/s) is a freeway link.
+- Connectors (``--connector-lanes road``, the default): TNTP's centroid connectors are
+  artificial (Anaheim: up to 12,600 veh/h, i.e. 7 lanes, at 45 m/s); a connector gets at most
+  the lanes and the speed of the widest and fastest real link at its road end, and its CTM
+  capacity per lane stays capacity / (lanes of the lane rule). ``capacity``: the lane rule.
+- Lane connections (``--lane-connections single``, the default): one target lane per lane and
+  next edge (:mod:`.connections`); ``netconvert``: netconvert's own.
+- Signals (TNTP has none): ``--signals`` (default ``arterial``: junctions with >= 3 approaches
+  and no freeway link get traffic lights, see :mod:`.signals`).
 
 Every problem is a one-line :class:`~transrl_sumo.errors.ScenarioError` naming the file and line.
 """
@@ -29,11 +40,12 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from transrl_sumo.errors import ScenarioError
 from transrl_sumo.importers.model import SourceDemand, SourceLink, SourceNetwork, SourceNode
+from transrl_sumo.importers.signals import MIN_APPROACHES, SIGNAL_RULES, signalised_nodes
 from transrl_sumo.importers.tntp_nodes import read_node_file
 from transrl_sumo.scenario.load import MAX_SPEED_M_S, MIN_SPEED_M_S
 from transrl_sumo.settings import setting, validate
@@ -59,6 +71,11 @@ class TntpOptions:
         nodes: node file (TNTP ``*_node.tntp`` or GeoJSON points); None: a graph layout.
         lane_capacity: veh/h per lane of the lane rule (see module docstring).
         length_unit, time_unit: units of length and free_flow_time; ``auto``: from the header.
+        freeway_speed: m/s; non-connector links at least this fast are freeway links.
+        signals: which junctions get traffic lights (:mod:`.signals`).
+        connector_lanes: ``road`` (connectors no wider nor faster than the road they join) or
+            ``capacity`` (the lane rule, as every link).
+        lane_connections: ``single`` or ``netconvert`` (module docstring).
     """
 
     nodes: Path | None = setting(None, help="node coordinates: a TNTP node file or GeoJSON "
@@ -70,6 +87,16 @@ class TntpOptions:
                                choices=("auto", *LENGTH_UNITS))
     time_unit: str = setting("auto", help="unit of the free_flow_time column (auto: from the "
                              "header)", choices=("auto", *TIME_UNITS))
+    freeway_speed: float = setting(17.9, help="m/s: links at least this fast (connectors "
+                                   "excepted) are freeways", low=1.0, high=MAX_SPEED_M_S)
+    signals: str = setting("arterial", help="traffic lights: arterial (junctions with >= 3 "
+                           "approaches and no freeway link) or none", choices=SIGNAL_RULES)
+    connector_lanes: str = setting("road", help="lanes of centroid connectors: road (at most "
+                                   "the lanes and speed of the real links at their road end) "
+                                   "or capacity (the lane rule)", choices=("road", "capacity"))
+    lane_connections: str = setting("single", help="lane connections: single (each lane to at "
+                                    "most one lane of a next edge) or netconvert (its own)",
+                                    choices=("single", "netconvert"))
 
     def __post_init__(self) -> None:
         validate(self)
@@ -110,6 +137,11 @@ def read_tntp(net: Path, trips: Path, options: TntpOptions | None = None) -> Sou
     first_thru = meta.count("FIRST THRU NODE", default=1)
     links = _links(net, lines, meta, n_nodes, first_thru, options.lane_capacity,
                    LENGTH_UNITS[length_unit], TIME_UNITS[time_unit])
+    links = tuple(replace(link, freeway=not link.connector
+                          and link.speed >= options.freeway_speed) for link in links)
+    narrowed = 0
+    if options.connector_lanes == "road":
+        links, narrowed = _road_connectors(links)
     used = {n for link in links for n in (link.from_node, link.to_node)}
     coordinates, coordinates_note = ({}, "Node coordinates: none given, a graph layout.")
     if options.nodes is not None:
@@ -119,13 +151,17 @@ def read_tntp(net: Path, trips: Path, options: TntpOptions | None = None) -> Sou
     nodes = tuple(SourceNode(id=n, x=coordinates.get(n, (None, None))[0],
                              y=coordinates.get(n, (None, None))[1], zone=int(n) < first_thru)
                   for n in sorted(used, key=int))
+    signals = signalised_nodes(nodes, links, options.signals)
+    nodes = tuple(replace(n, signal=n.id in signals) for n in nodes)
     demand, intrazonal = _trips(trips, zones)
     notes = _notes(net, length_unit, time_unit, options.lane_capacity, first_thru, zones,
                    n_nodes - len(used), intrazonal, coordinates_note)
+    notes += _network_notes(options, links, len(signals), narrowed)
     name = re.sub(r"_net$", "", net.stem, flags=re.IGNORECASE).lower() or "tntp"
     files = ", ".join(p.name for p in (net, trips, options.nodes) if p is not None)
     return SourceNetwork(name=name, source=f"TNTP data set ({files})", nodes=nodes,
-                         links=links, demand=demand, demand_interval=None, notes=notes)
+                         links=links, demand=demand, demand_interval=None, notes=notes,
+                         single_lane_connections=options.lane_connections == "single")
 
 
 def _lines(path: Path) -> list[str]:
@@ -333,3 +369,43 @@ def _notes(net: Path, length_unit: str, time_unit: str, lane_capacity: float, fi
     if intrazonal > 0:
         notes.append(f"{intrazonal:g} intrazonal trips (origin = destination) are dropped.")
     return tuple(notes)
+
+
+def _road_connectors(links: tuple[SourceLink, ...]) -> tuple[tuple[SourceLink, ...], int]:
+    """Connectors no wider and no faster than the widest and fastest real link at their road
+    end (the CTM capacity per lane kept); and how many connectors changed."""
+    widest: dict[str, int] = {}
+    fastest: dict[str, float] = {}
+    for link in links:
+        if not link.connector:
+            for node in (link.from_node, link.to_node):
+                widest[node] = max(widest.get(node, 1), link.lanes)
+                fastest[node] = max(fastest.get(node, 0.0), link.speed)
+    out, changed = [], 0
+    for link in links:
+        road = link.to_node if link.to_node in widest else link.from_node
+        if link.connector and road in widest:
+            lanes, speed = min(link.lanes, widest[road]), min(link.speed, fastest[road])
+            if (lanes, speed) != (link.lanes, link.speed):
+                changed += 1
+                link = replace(link, lanes=lanes, speed=speed)
+        out.append(link)
+    return tuple(out), changed
+
+
+def _network_notes(options: TntpOptions, links: tuple[SourceLink, ...],
+                   signals: int, narrowed: int) -> tuple[str, ...]:
+    freeways = sum(link.freeway for link in links)
+    rule = (f"Signals (TNTP has none), rule arterial: {signals} junctions get a traffic light "
+            f"(netconvert's default static program): those that are not zones, have no freeway "
+            f"link and at least {MIN_APPROACHES} approaches (connectors counted); freeway "
+            "merges, diverges and ramp ends on the freeway stay priority junctions."
+            if options.signals == "arterial" else
+            "Signals: none (--signals none), every junction is a priority junction.")
+    connectors = (f"Connectors (--connector-lanes road): {narrowed} centroid connectors are "
+                  "narrowed or slowed to the widest and fastest real link at their road end "
+                  "(TNTP's connectors are artificial); their CTM capacity per lane stays "
+                  "capacity / (lanes of the lane rule)." if options.connector_lanes == "road"
+                  else "Connectors: lanes by the lane rule, as every link.")
+    return (f"Freeways: the {freeways} links (connectors excepted) with speed >= "
+            f"{options.freeway_speed:g} m/s (--freeway-speed).", connectors, rule)

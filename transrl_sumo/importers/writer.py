@@ -39,8 +39,8 @@ def write_scenario(plan: ImportPlan, directory: Path, command: str) -> None:
 def nodes_xml(network: NetworkPlan) -> str:
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              "<!-- written by transrl-sumo import; coordinates in m -->", "<nodes>"]
-    lines += [f'    <node id={quoteattr(n.id)} x="{n.x:.2f}" y="{n.y:.2f}" type="priority"/>'
-              for n in network.nodes]
+    lines += [f'    <node id={quoteattr(n.id)} x="{n.x:.2f}" y="{n.y:.2f}" '
+              f'type="{"traffic_light" if n.signal else "priority"}"/>' for n in network.nodes]
     return "\n".join([*lines, "</nodes>", ""])
 
 

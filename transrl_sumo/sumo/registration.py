@@ -10,6 +10,7 @@ ENTRY_POINT = "transrl_sumo.sumo.env:RoutingEnv"
 BUNDLED_IDS = {
     "transrl_sumo/TwoRoute-v0": "two-route",
     "transrl_sumo/Corridor-v0": "corridor",
+    "transrl_sumo/Anaheim-v0": "anaheim",
 }
 #: generic id: ``gym.make("transrl_sumo/Routing-v0", scenario="path/to/dir")``
 GENERIC_ID = "transrl_sumo/Routing-v0"
