@@ -57,5 +57,5 @@ def test_bundled_networks_install_every_kind_of_scenario_file() -> None:
 
     patterns = _pyproject()["tool"]["setuptools"]["package-data"]["transrl_sumo.networks"]
     for name in ("net.nod.xml", "net.edg.xml", "net.con.xml", "net.tll.xml", "net.typ.xml",
-                 "scenario.toml", "README.md"):
+                 "scenario.toml", "README.md", "ue_baseline.json"):
         assert any(fnmatch(f"anaheim/{name}", p) for p in patterns), name

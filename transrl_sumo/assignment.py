@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from numbers import Real
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -22,7 +23,15 @@ from transrl_sumo.demand import beta_setting, realise_demand
 from transrl_sumo.dta import CTMLoader, SolverConfig, solve
 from transrl_sumo.dta.msa import BestIterate, Iteration
 from transrl_sumo.scenario.fingerprint import scenario_fingerprint
+from transrl_sumo.scenario.load import SCENARIO_FILE
 from transrl_sumo.scenario.model import Scenario
+from transrl_sumo.scenario.ue_baseline import (
+    StoredBaseline,
+    follows_ue_baseline,
+    paths_digest,
+    source_digest,
+    write_ue_baseline,
+)
 from transrl_sumo.settings import SettingError, seed_setting, setting, validate
 
 #: Bump when solver semantics change, so old cached solutions are not reused.
@@ -238,6 +247,71 @@ def solve_assignment(scenario: Scenario, spec: AssignmentSpec, use_cache: bool =
     if use_cache:
         write_json(SOLUTIONS, key, _encode(result))
     return result
+
+
+@dataclass(frozen=True)
+class UEBaselineSpec:
+    """How ``transrl-sumo baseline`` solves the stored UE baseline (DUE by MSA, mean demand,
+    over every OD that follows the baseline: :func:`solve_ue_baseline`).
+
+    Attributes:
+        model: ``"sumo"`` (the true system, each iteration a SUMO episode) or ``"ctm"``.
+        max_iterations: MSA iterations at most (SUMO: at most :data:`MAX_SUMO_ITERATIONS`).
+        seed: SUMO's seed (model ``sumo``; the CTM is deterministic).
+        dt: CTM time step, s (model ``ctm``).
+    """
+
+    model: Literal["ctm", "sumo"] = setting(
+        "sumo", help="solve in SUMO (the true system) or on the CTM (physics model)",
+        choices=("ctm", "sumo"))
+    max_iterations: int = sumo_iterations_setting(
+        "MSA iterations at most (in SUMO each one a full SUMO episode)")
+    seed: int = seed_setting(0, help="SUMO's seed (model sumo)")
+    dt: float = dt_setting()
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+def solve_ue_baseline(scenario: Scenario, spec: UEBaselineSpec,
+                      on_iteration: Callable[[Iteration], None] | None = None,
+                      ) -> StoredBaseline:
+    """The dynamic user equilibrium (mean demand) over every OD following the UE baseline:
+    the controlled ODs and the uncontrolled ones without an explicit ``baseline`` (held at
+    it otherwise), so uncontrolled ODs meet the congestion the controlled ones make at UE.
+    Returns the per-interval ratios of the ODs that follow the baseline, with the settings
+    and the gap reached. Does not read the scenario's current stored baseline (the assigned
+    ODs start from free-flow all-or-nothing), so the result does not depend on it."""
+    if spec.model == "ctm":
+        loader = CTMLoader(scenario, CTMConfig(dt=spec.dt))
+    else:
+        from transrl_sumo.sumo.loader import SumoLoader
+
+        loader = SumoLoader(scenario, seed=spec.seed)
+    vehicles = realise_demand(scenario, 0.0, None).counts.astype(float)
+    solution = solve(loader, vehicles,
+                     SolverConfig(method="due", max_iterations=spec.max_iterations,
+                                  assign="baseline"),
+                     on_iteration=on_iteration)
+    ratios, paths = {}, {}
+    for od, r in zip(scenario.ods, solution.ratios, strict=True):
+        if follows_ue_baseline(od):
+            rows = r / r.sum(axis=1, keepdims=True)
+            ratios[od.id] = tuple(tuple(float(v) for v in row) for row in rows)
+            paths[od.id] = paths_digest(od.paths)
+    settings = {**asdict(spec), "simulation": asdict(scenario.simulation),
+                "guidance": scenario.guidance.mode, "solver": SOLVER_VERSION}
+    return StoredBaseline(
+        scenario=source_digest(scenario.directory / SCENARIO_FILE), settings=settings,
+        gap=solution.gap, ttt=solution.ttt, iterations=len(solution.history),
+        best_iteration=solution.best_iteration, seconds=solution.seconds,
+        intervals=scenario.timing.intervals, ratios=ratios, paths=paths)
+
+
+def store_ue_baseline(scenario: Scenario, stored: StoredBaseline) -> Path:
+    """Write ``stored`` beside the scenario's scenario.toml (or into the cache if that
+    directory is read-only); return the path. The next load of the scenario follows it."""
+    return write_ue_baseline(scenario.directory / SCENARIO_FILE, stored)
 
 
 def ratios_table(scenario: Scenario, ratios: list[np.ndarray]) -> str:

@@ -195,6 +195,45 @@ def cmd_solve(args: argparse.Namespace) -> None:
               "convergence.csv")
 
 
+def options_baseline(parser: argparse.ArgumentParser) -> list[Option]:
+    from transrl_sumo.assignment import UEBaselineSpec
+
+    parser.add_argument("network", help=NETWORK_HELP)
+    options = add_settings(parser, UEBaselineSpec, ["model", "max_iterations", "seed", "dt"],
+                           flags={"max_iterations": "--iterations"})
+    parser.add_argument("--json", action="store_true", help="print one JSON summary")
+    return options
+
+
+def cmd_baseline(args: argparse.Namespace) -> None:
+    from transrl_sumo.assignment import UEBaselineSpec, solve_ue_baseline, store_ue_baseline
+    from transrl_sumo.scenario import resolve_scenario
+
+    spec = config(args, UEBaselineSpec)
+    scenario = resolve_scenario(args.network)
+    update, close = _counter(spec.max_iterations, f"UE baseline on {spec.model}", "it")
+
+    def progress(record) -> None:
+        update(record.iteration + 1, gap=f"{record.gap:.4f}", ttt_h=f"{record.ttt / 3600:.1f}")
+
+    try:
+        stored = solve_ue_baseline(scenario, spec, on_iteration=progress)
+    finally:
+        close()
+    path = store_ue_baseline(scenario, stored)
+    summary = {"network": scenario.name, "model": spec.model, "gap": stored.gap,
+               "ttt_model": stored.ttt, "iterations": stored.iterations,
+               "best_iteration": stored.best_iteration, "seconds": stored.seconds,
+               "ods": len(stored.ratios), "file": str(path)}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"UE baseline on {spec.model} ({scenario.name}, {len(stored.ratios)} ODs): TTT "
+              f"{stored.ttt / 3600:.2f} veh·h, relative gap {stored.gap:.4g}, "
+              f"{stored.iterations} iterations (best {stored.best_iteration}), "
+              f"{stored.seconds:.1f} s; wrote {path}")
+
+
 def options_train(parser: argparse.ArgumentParser) -> list[Option]:
     from transrl_sumo.rl.training import TrainConfig
 
@@ -332,6 +371,8 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], list[Option]]
     "networks": ("list bundled networks", options_networks, cmd_networks),
     "simulate": ("run a policy in SUMO for some episodes", options_simulate, cmd_simulate),
     "solve": ("solve DUE or SO on the CTM or in SUMO", options_solve, cmd_solve),
+    "baseline": ("solve and store the user-equilibrium baseline of every OD (uncontrolled "
+                 "ODs follow it)", options_baseline, cmd_baseline),
     "train": ("train TransRL, SAC or PPO on a network", options_train, cmd_train),
     "evaluate": ("compare policies on common random demand", options_evaluate, cmd_evaluate),
     "reproduce": ("run the whole study for a network", options_reproduce, cmd_reproduce),

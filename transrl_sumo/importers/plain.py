@@ -292,7 +292,9 @@ def _choices(config: ImportConfig, horizon: int, demand: str, controlled: int,
         f"2 paths and k paths ({controlled} found); background ODs are never controlled.",
         f"Observed: the {config.observe} link(s) with the most mean demand on shortest paths, "
         f"among the links of controlled paths ({observed} found).",
-        "Uncontrolled ODs with k paths keep a fixed baseline split: all on their shortest path.",
+        "Uncontrolled ODs with k paths keep a fixed baseline split: all on their shortest "
+        "path, until `transrl-sumo baseline DIR` stores a user-equilibrium split per interval "
+        "(ue_baseline.json); background ODs keep their explicit route shares (they win).",
         "Edge lengths are written explicitly (0.01 m) from the network netconvert built from the "
         "source, so that rebuilding with other junction options keeps them; lanes, speeds, "
         "connections and signal programs are netconvert's plain output.",

@@ -180,8 +180,9 @@ def _choices(source: SourceNetwork, config: ImportConfig, horizon: int, laid_out
         f"2 paths ({len(controlled)} found).",
         f"Observed: the {config.observe} link(s) with the most mean demand on shortest paths, "
         f"among the non-connector links of controlled paths ({len(observed)} found).",
-        "Uncontrolled ODs keep a fixed baseline split: all on their shortest path (a user "
-        "equilibrium baseline is computed by a command of its own).",
+        "Uncontrolled ODs keep a fixed baseline split: all on their shortest path, until "
+        "`transrl-sumo baseline DIR` stores a user-equilibrium split per interval over all "
+        "ODs (ue_baseline.json), which they then follow.",
         "Edge lengths and speeds are written explicitly in net.edg.xml, rounded to 0.01 m and "
         "0.01 m/s (the precision of SUMO's network files); nodes are priority junctions.",
     ]

@@ -11,7 +11,8 @@ from transrl_sumo.scenario.model import GuidanceSettings, Scenario, SimulationSe
 
 
 def scenario_fingerprint(scenario: Scenario) -> str:
-    """Hash (hex, 32 chars) of the content of scenario.toml and the node/edge/connection files.
+    """Hash (hex, 32 chars) of the content of scenario.toml, the node/edge/connection files
+    and the stored UE baseline (``ue_baseline.json``) if the scenario has one.
 
     Made with :func:`transrl_sumo.cache.cache_key`, for the keys of cached results that depend
     on the scenario (solutions, UE episodes). File names count too, contents by SHA-256.
@@ -26,5 +27,8 @@ def scenario_fingerprint(scenario: Scenario) -> str:
     if scenario.guidance != GuidanceSettings():
         # likewise the guidance mode as simulated (Scenario.with_guidance can override it)
         content["guidance"] = asdict(scenario.guidance)
+    if scenario.ue_baseline_file is not None:
+        # the stored UE baseline the uncontrolled ODs follow; none adds nothing (old keys)
+        content["ue_baseline"] = file_digest(scenario.ue_baseline_file)
     return cache_key("scenario", content)
 

@@ -28,6 +28,7 @@ from transrl_sumo.scenario.model import (
 )
 from transrl_sumo.scenario.network import read_network
 from transrl_sumo.scenario.paths import first_gap, k_shortest_paths, reachable
+from transrl_sumo.scenario.ue_baseline import attach_ue_baseline
 
 SCENARIO_FILE = "scenario.toml"
 
@@ -214,6 +215,7 @@ def load_scenario(directory: Path | str) -> Scenario:
     duplicates = sorted({i for i in ids if ids.count(i) > 1})
     if duplicates:
         top.fail(f"duplicate od id {duplicates[0]!r}")
+    ods, ue_baseline_file = attach_ue_baseline(file, ods, timing.intervals)
     problem = decision_edge_problem(network, ods, guidance)
     if problem is not None:
         guidance_reader.fail(f"guidance.mode = \"en-route\": {problem}")
@@ -266,6 +268,7 @@ def load_scenario(directory: Path | str) -> Scenario:
         incidents=incidents,
         simulation=simulation,
         guidance=guidance,
+        ue_baseline_file=ue_baseline_file,
     )
 
 
@@ -399,7 +402,8 @@ def _read_od(reader: _Reader, network: RoadNetwork, timing: Timing) -> ODPair:
     else:
         baseline = [1.0] + [0.0] * (len(paths) - 1)
     return ODPair(id=od_id, origin=origin, destination=destination, demand=tuple(demand),
-                  paths=tuple(paths), controlled=controlled, baseline=tuple(baseline))
+                  paths=tuple(paths), controlled=controlled, baseline=tuple(baseline),
+                  baseline_explicit=reader.has("baseline"))
 
 
 def _read_incident(reader: _Reader, network: RoadNetwork, timing: Timing) -> Incident:

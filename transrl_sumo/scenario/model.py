@@ -69,6 +69,11 @@ class ODPair:
         paths: path set; each path is a tuple of edge ids from origin to destination.
         controlled: whether path ratios of this OD are chosen by the policy.
         baseline: fixed path ratios used when the OD is not controlled (sum 1).
+        baseline_explicit: whether ``baseline`` was given in scenario.toml (it then wins
+            over a stored user-equilibrium baseline, and the UE solve holds the OD at it).
+        baseline_by_interval: per demand interval, the path ratios of the stored UE
+            baseline (``ue_baseline.json``, :mod:`transrl_sumo.scenario.ue_baseline`); None:
+            ``baseline`` in every interval. Read them through :meth:`baseline_at`.
     """
 
     id: str
@@ -78,10 +83,19 @@ class ODPair:
     paths: tuple[tuple[str, ...], ...]
     controlled: bool
     baseline: tuple[float, ...]
+    baseline_explicit: bool = False
+    baseline_by_interval: tuple[tuple[float, ...], ...] | None = None
 
     @property
     def n_paths(self) -> int:
         return len(self.paths)
+
+    def baseline_at(self, interval: int) -> tuple[float, ...]:
+        """Path ratios of this OD when it is not controlled, for demand interval
+        ``interval`` (0-based): the stored UE baseline's if there is one, else ``baseline``."""
+        if self.baseline_by_interval is None:
+            return self.baseline
+        return self.baseline_by_interval[interval]
 
     @property
     def decision_index(self) -> int:
@@ -277,6 +291,9 @@ class Scenario:
     incidents: tuple[Incident, ...] = ()
     simulation: SimulationSettings = SimulationSettings()
     guidance: GuidanceSettings = GuidanceSettings()
+    #: The stored UE baseline this scenario's ODs follow (beside scenario.toml or in the
+    #: cache), None if there is none; it enters the scenario's fingerprint.
+    ue_baseline_file: Path | None = None
 
     def with_mode(self, mode: str | None) -> Scenario:
         """This scenario simulated in ``mode`` (``"micro"`` or ``"meso"``); None keeps its own.

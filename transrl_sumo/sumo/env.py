@@ -2,7 +2,8 @@
 
 One step = one control interval. Before simulating interval t the action sets the path ratios
 of every controlled OD for the vehicles *departing* in t (uncontrolled ODs keep their baseline
-ratios); vehicles are split by largest remainder and inserted with their route
+ratios of t, :meth:`ODPair.baseline_at`: the stored UE baseline's if any); vehicles are
+split by largest remainder and inserted with their route
 (:mod:`transrl_sumo.actions`). With en-route guidance (``[guidance] mode = "en-route"``) the
 ratios of interval t apply instead to a controlled OD's vehicles reaching its decision edge
 during t, where they are rerouted with ``setRoute`` (:mod:`transrl_sumo.sumo.guidance`); ODs
@@ -245,11 +246,11 @@ class RoutingEnv(gym.Env):
 
     def _insert_interval(self, k: int, controlled: list[np.ndarray]) -> dict[str, list[float]]:
         """Insert every OD's vehicles departing in interval k (controlled ODs: the action's
-        ratios, the others their baseline, :meth:`SumoSession.insert_interval`); return the
+        ratios, the others their baseline of k, :meth:`SumoSession.insert_interval`); return the
         ratios applied."""
         assert self._demand is not None
         by_od = dict(zip((od.id for od in self.action_map.ods), controlled, strict=True))
-        ratios = [by_od.get(od.id, np.asarray(od.baseline, dtype=float))
+        ratios = [by_od.get(od.id, np.asarray(od.baseline_at(k), dtype=float))
                   for od in self.scenario.ods]
         return self.session.insert_interval(k, self._demand.counts[:, k], ratios)
 
