@@ -7,7 +7,7 @@ import pytest
 
 from transrl_sumo.ctm import CTMConfig
 from transrl_sumo.dta import CTMLoader, SolverConfig, solve
-from transrl_sumo.dta.costs import inverse_curve
+from transrl_sumo.dta.costs import inverse_curve, link_travel_times
 from transrl_sumo.scenario import resolve_scenario
 from transrl_sumo.scenario.synthetic import (
     ANALYTIC_TTT_SO,
@@ -91,3 +91,25 @@ def test_inverse_curve_by_hand() -> None:
     curve = np.array([0.0, 2.0, 2.0, 6.0])
     np.testing.assert_allclose(inverse_curve(times, curve, np.array([1.0, 2.0, 4.0, 9.0])),
                                [5.0, 10.0, 25.0, 30.0])
+
+
+def test_link_travel_times_equal_inverse_curve_link_by_link() -> None:
+    """The compiled pass over all links gives, bit for bit, ``max(D^-1(A(t) - 1e-9) - t, fft)``
+    link by link (flat stretches, an empty link, a link whose last vehicles never leave)."""
+    from types import SimpleNamespace
+
+    times = np.array([0.0, 5.0, 10.0, 15.0, 20.0])
+    entered = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 1.0], [2.0, 0.0, 3.0], [3.5, 0.0, 3.0],
+                        [4.0, 0.0, 3.0]])
+    exited = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.5], [2.0, 0.0, 0.5],
+                       [4.0, 0.0, 0.5]])
+    fft = np.array([4.0, 7.0, 1.0])
+    loading = SimpleNamespace(times=times, entered=entered, exited=exited, free_flow_time=fft)
+    tau = link_travel_times(loading)
+    for link in range(3):
+        expected = np.maximum(inverse_curve(times, exited[:, link], entered[:, link] - 1e-9)
+                              - times, fft[link])
+        assert np.array_equal(tau[:, link], expected)
+    # by hand, entry at 5 s: the 2nd vehicle leaves at 15 s; empty link: fft; the 1st vehicle
+    # of link 2 never leaves: charged up to the end (20 s)
+    np.testing.assert_allclose(tau[1], [10.0, 7.0, 15.0])

@@ -259,8 +259,10 @@ def run_ctm(arrays, departures, n_steps, record_cells):
                     turning_buf[ii, jj] = 0.0
                 if total[ci] > EPS and sending[ci] > EPS:
                     sending_buf[ii] = sending[ci]
+                    # an empty slot would add an exact 0.0: skip its division
                     for i in range(slot_ptr[ci], slot_ptr[ci + 1]):
-                        turning_buf[ii, slot_turn[i]] += n[i] / total[ci]
+                        if n[i] > 0.0:
+                            turning_buf[ii, slot_turn[i]] += n[i] / total[ci]
             if n_in == 1 and n_out == 1:
                 flows_buf[0, 0] = min(sending_buf[0], receiving_buf[0])
             else:

@@ -25,6 +25,7 @@ from collections.abc import Collection
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from transrl_sumo.dta.loading import Loading
 
@@ -56,13 +57,40 @@ def inverse_curve(times: np.ndarray, curve: np.ndarray, values: np.ndarray) -> n
 
 def link_travel_times(loading: Loading) -> np.ndarray:
     """tau[k, l]: travel time (s) of link l for entry at grid time k."""
-    times = loading.times
-    tau = np.empty_like(loading.entered)
-    for link in range(loading.entered.shape[1]):
+    times = np.ascontiguousarray(loading.times, dtype=float)
+    # one compiled pass over every link (link-major copies): the same arithmetic as
+    # :func:`inverse_curve` link by link, without a Python loop over the links
+    entered = np.ascontiguousarray(np.asarray(loading.entered, dtype=float).T)
+    exited = np.ascontiguousarray(np.asarray(loading.exited, dtype=float).T)
+    fft = np.ascontiguousarray(loading.free_flow_time, dtype=float)
+    return _link_travel_times(times, entered, exited, fft).T
+
+
+@njit(cache=True)
+def _link_travel_times(times: np.ndarray, entered: np.ndarray, exited: np.ndarray,
+                       fft: np.ndarray) -> np.ndarray:
+    """:func:`link_travel_times` on (L, K) link-major counts; returns (L, K), s."""
+    n_links, n_times = entered.shape
+    tau = np.empty((n_links, n_times))
+    for link in range(n_links):
+        curve = exited[link]
         # the vehicle entering at t is the last one counted in A(t); a tiny offset makes an
         # empty link (A flat) map to the moment its previous vehicle left
-        exit_time = inverse_curve(times, loading.exited[:, link], loading.entered[:, link] - 1e-9)
-        tau[:, link] = np.maximum(exit_time - times, loading.free_flow_time[link])
+        values = entered[link] - 1e-9
+        index = np.searchsorted(curve, values)  # side "left", as in inverse_curve
+        for k in range(n_times):
+            i = index[k]
+            if i >= n_times:
+                exit_time = times[-1]
+            else:
+                before = max(i - 1, 0)
+                c0, c1 = curve[before], curve[i]
+                t0, t1 = times[before], times[i]
+                span = c1 - c0
+                frac = (values[k] - c0) / span if span > 0 else 1.0
+                frac = 1.0 if i == 0 else min(max(frac, 0.0), 1.0)
+                exit_time = t0 + frac * (t1 - t0)
+            tau[link, k] = max(exit_time - times[k], fft[link])
     return tau
 
 
