@@ -330,11 +330,17 @@ def test_a_failed_train_leaves_no_stray_files(tmp_path: Path, how: str) -> None:
         os.kill(os.getpid(), signal.SIGINT)  # the first is deferred, the second stops at once
         os.kill(os.getpid(), signal.SIGINT)
 
-    with pytest.raises((RuntimeError, KeyboardInterrupt)):
-        train(str(TINY), _ppo(), tmp_path, progress=fail)
+    # A known handler to start from: a process started in the background (nohup, `&`)
+    # inherits SIGINT ignored, and train() must restore whatever was there.
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises((RuntimeError, KeyboardInterrupt)):
+            train(str(TINY), _ppo(), tmp_path, progress=fail)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    finally:
+        signal.signal(signal.SIGINT, inherited)
     assert not [name for name in RUN_FILES if (tmp_path / name).exists()]
     assert not (tmp_path / "checkpoints").exists() and not (tmp_path / "tensorboard").exists()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
 
 
 def _worker_pids() -> list[int]:
