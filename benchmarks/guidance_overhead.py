@@ -21,16 +21,11 @@ import time
 
 import numpy as np
 
+# one whole episode at constant actions, shared with the environment-speed benchmark
+from env_speed import _episode  # the script's own folder is on sys.path
+
 from transrl_sumo.scenario import resolve_scenario
 from transrl_sumo.sumo import EnvConfig, RoutingEnv
-
-
-def _episode(env: RoutingEnv, action: np.ndarray, seed: int) -> dict:
-    env.reset(seed=seed)
-    done = False
-    while not done:
-        _, _, done, _, info = env.step(action)
-    return info
 
 
 def _timed_hook(env: RoutingEnv, clock: list[float]) -> None:
