@@ -21,6 +21,7 @@ import itertools
 import json
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from unittest import mock
@@ -29,7 +30,7 @@ import pandas as pd
 
 from transrl_sumo.policies.rollout import run_episode
 from transrl_sumo.rl import training
-from transrl_sumo.rl.baselines import OffPolicyHyperparameters
+from transrl_sumo.rl.baselines import AlgorithmChoice, OffPolicyHyperparameters
 from transrl_sumo.rl.learned import LearnedPolicy, policy_from_spec
 from transrl_sumo.rl.training import TrainConfig, train
 from transrl_sumo.rl.transrl.transrl import DEFAULT_ALPHA
@@ -37,13 +38,15 @@ from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
 
 
-def run_one(network: str, config: TrainConfig, hp: OffPolicyHyperparameters, out: Path,
-            val_seeds: list[int]) -> dict:
-    """Train with ``hp`` in place of the default off-policy hyperparameters, then validate."""
+def run_one(network: str, config: TrainConfig, patch: Callable[[AlgorithmChoice], AlgorithmChoice],
+            out: Path, val_seeds: list[int]) -> dict:
+    """Train with the algorithm choice rewritten by ``patch`` (e.g. other hyperparameters),
+    then validate the final deterministic policy on ``val_seeds``. veh·h; ``train_ttt`` is the
+    last half of the training episodes, ``train_thirds`` the means of the three thirds."""
     original = training._choice
 
-    def choice(cfg: TrainConfig):
-        return replace(original(cfg), off_policy=hp)
+    def choice(cfg: TrainConfig) -> AlgorithmChoice:
+        return patch(original(cfg))
 
     started = time.perf_counter()
     with mock.patch.object(training, "_choice", choice):
@@ -56,10 +59,12 @@ def run_one(network: str, config: TrainConfig, hp: OffPolicyHyperparameters, out
         val = [run_episode(env, policy, seed).ttt for seed in val_seeds]
     finally:
         env.close()
-    half = episodes.iloc[len(episodes) // 2:]
-    return {"alpha": config.alpha, "ratio": hp.updates_per_transition, "tau": hp.tau,
-            "n_steps": hp.n_steps or "MC", "seed": config.seed,
-            "train_ttt": float(half["ttt"].mean()) / 3600,
+    ttt = episodes["ttt"].to_numpy() / 3600
+    third = len(ttt) // 3
+    return {"seed": config.seed,
+            "train_ttt": float(ttt[len(ttt) // 2:].mean()),
+            "train_thirds": [round(float(part.mean()), 2) for part in
+                             (ttt[:third], ttt[third:2 * third], ttt[2 * third:])],
             "val_ttt": float(pd.Series(val).mean()) / 3600,
             "val_sd": float(pd.Series(val).std(ddof=1)) / 3600, "wall_s": round(wall, 1),
             "val_per_seed": [round(v / 3600, 3) for v in val]}
@@ -96,7 +101,10 @@ def main() -> None:
                              alpha=alpha, sigma=args.sigma, sigma_kind=args.sigma_kind,
                              ue_check=False)
         out = args.out / f"s{seed}-a{alpha:g}-r{ratio:g}-t{tau:g}-n{n}"
-        row = run_one(args.network, config, hp, out, val_seeds)
+        labels = {"alpha": alpha, "ratio": ratio, "tau": tau, "n_steps": n or "MC"}
+        row = labels | run_one(args.network, config,
+                               lambda choice, hp=hp: replace(choice, off_policy=hp), out,
+                               val_seeds)
         rows.append(row)
         print(json.dumps(row), flush=True)
     groups = pd.DataFrame(rows).groupby(["alpha", "ratio", "tau", "n_steps"])

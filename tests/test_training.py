@@ -12,6 +12,7 @@ import logging
 import os
 import shutil
 import signal
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -26,11 +27,14 @@ from transrl_sumo.rl.baselines import ALGORITHMS, AlgorithmChoice
 from transrl_sumo.rl.checkpoint import CheckpointStore
 from transrl_sumo.rl.teacher import TeacherConfig
 from transrl_sumo.rl.training import (
+    BOOKKEEPING,
     RUN_FILES,
     TrainConfig,
     TrainingInterrupted,
     checkpoint_due,
     planned_episodes,
+    record_differences,
+    run_record,
     train,
 )
 from transrl_sumo.rl.transrl import TransRL
@@ -364,3 +368,22 @@ def test_train_cli_prints_summary(tmp_path: Path, capsys) -> None:
     # the share printed is the share of rows whose TTT exceeds UE's on the same seed
     assert summary["share_worse_than_ue"] == pytest.approx((rows["ttt"] > rows["ue_ttt"]).mean())
     assert summary["mean_ttt_last_10"] == pytest.approx(rows["ttt"].tail(10).mean())
+
+
+def test_another_learners_hyperparameters_leave_a_run_record_unchanged() -> None:
+    """A finished SAC run stays valid when PPO's defaults change, and PPO's when SAC's do;
+    a change of the learner's own hyperparameters is a difference."""
+    config = TrainConfig(algo="sac", episodes=2, ue_check=False)
+    base = AlgorithmChoice(algo="sac")
+    other_ppo = replace(base, ppo=replace(base.ppo, learning_rate=5e-4))
+    own = replace(base, off_policy=replace(base.off_policy, tau=0.02))
+    record = run_record(TINY, "tiny", config, base)
+    assert record_differences(record, run_record(TINY, "tiny", config, other_ppo),
+                              BOOKKEEPING) == []
+    assert record_differences(record, run_record(TINY, "tiny", config, own), BOOKKEEPING) == [
+        "algorithm.off_policy.tau: 0.005 there, 0.02 here"]
+    ppo = replace(config, algo="ppo")
+    assert record_differences(run_record(TINY, "tiny", ppo, replace(own, algo="ppo")),
+                              run_record(TINY, "tiny", ppo, replace(other_ppo, algo="ppo")),
+                              BOOKKEEPING) == [
+        "algorithm.ppo.learning_rate: 0.001 there, 0.0005 here"]

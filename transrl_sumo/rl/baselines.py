@@ -69,9 +69,15 @@ class OffPolicyHyperparameters:
 
 @dataclass(frozen=True)
 class PPOHyperparameters:
-    """PPO: one rollout = ``episodes_per_update`` episodes per worker."""
+    """PPO: one rollout = ``episodes_per_update`` episodes per worker.
 
-    learning_rate: float = 3e-4
+    ``log_std_init``: the log of the initial SD of the pre-map Gaussian z (SB3's default 0:
+    SD 1, so the ratio ``(tanh(z) + 1) / 2`` has SD 0.31 around the box centre).
+    ``learning_rate`` 1e-3 (SB3's default 3e-4) and ``log_std_init`` 0 were chosen on training
+    seeds (``benchmarks/sweep_ppo.py``, README "Hyperparameters").
+    """
+
+    learning_rate: float = 1e-3
     episodes_per_update: int = 2
     batch_size: int = 24
     n_epochs: int = 10
@@ -79,6 +85,7 @@ class PPOHyperparameters:
     gae_lambda: float = 0.95
     clip_range: float = 0.2
     ent_coef: float = 0.0
+    log_std_init: float = 0.0
     net_arch: tuple[int, ...] = (64, 64)
 
 
@@ -186,5 +193,6 @@ def make_model(choice: AlgorithmChoice, env: Any, steps_per_episode: int, seed: 
         return PPO(BoxCentredPolicy, env, learning_rate=hp.learning_rate, n_steps=n_steps,
                    batch_size=batch, n_epochs=hp.n_epochs, gamma=hp.gamma,
                    gae_lambda=hp.gae_lambda, clip_range=hp.clip_range, ent_coef=hp.ent_coef,
-                   policy_kwargs={"net_arch": list(hp.net_arch)}, **common)
+                   policy_kwargs={"net_arch": list(hp.net_arch),
+                                  "log_std_init": hp.log_std_init}, **common)
     raise ValueError(f"unknown algorithm {choice.algo!r}")

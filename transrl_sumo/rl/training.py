@@ -394,15 +394,23 @@ def _flatten(record: dict, prefix: str = "") -> dict[str, Any]:
     return flat
 
 
+#: Sections of the record's ``algorithm`` that one learner does not use: a change of PPO's
+#: hyperparameters leaves a finished SAC or TransRL run valid, and the other way round.
+UNUSED_SECTIONS = {"ppo": ("algorithm.off_policy.", "algorithm.alpha"),
+                   "sac": ("algorithm.ppo.",), "transrl": ("algorithm.ppo.",)}
+
+
 def record_differences(saved: dict, record: dict, allowed: frozenset[str]) -> list[str]:
     """``"field: X there, Y here"`` for every difference outside ``train.<allowed>`` (the
     derived ``label`` and ``reward`` left out: the reward follows from scenario and beta, and a
-    continued run keeps its checkpoint's)."""
+    continued run keeps its checkpoint's; the hyperparameters of the other learners left out:
+    :data:`UNUSED_SECTIONS`)."""
     old, new = _flatten(saved), _flatten(record)
     skip = {f"train.{name}" for name in allowed} | {"label"}
+    unused = UNUSED_SECTIONS.get(str(new.get("train.algo")), ())
     return [f"{key}: {old.get(key)!r} there, {new.get(key)!r} here"
             for key in sorted(set(old) | set(new))
-            if key not in skip and not key.startswith("reward.")
+            if key not in skip and not key.startswith(("reward.", *unused))
             and old.get(key) != new.get(key)]
 
 
