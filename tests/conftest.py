@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
 import pytest
 
 TINY = Path(__file__).parent / "data" / "tiny"
+
+
+def worker_pids() -> list[int]:
+    """Pids of processes forked by this process's forkserver (the SUMO workers)."""
+    def parent(pid: str) -> int:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+
+    pids = [p for p in os.listdir("/proc") if p.isdigit()]
+    servers = {int(p) for p in pids if parent(p) == os.getpid()}
+    return [int(p) for p in pids if parent(p) in servers]
 
 
 @pytest.fixture(autouse=True, scope="session")

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import logging
+import os
+import signal
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
-from tests.conftest import TINY
+from tests.conftest import TINY, worker_pids
 from transrl_sumo.cli import main
 from transrl_sumo.reproduce import reproduce
 
@@ -123,6 +126,34 @@ def test_evaluate_rerun_simulates_only_missing_episodes(tmp_path: Path) -> None:
     evaluate(str(TINY), EvaluationConfig(policies=config.policies, episodes=2, seed=3,
                                          beta=0.2, workers=1), tmp_path)
     assert len(log.read_text().splitlines()) == 8
+
+
+def test_evaluate_recovers_from_a_killed_worker(tmp_path: Path,
+                                                caplog: pytest.LogCaptureFixture) -> None:
+    """A SUMO worker killed mid-evaluation: the workers restart, one warning line, and the
+    table is that of an uninterrupted evaluation."""
+    from transrl_sumo.evaluation.evaluate import EvaluationConfig, evaluate
+
+    config = EvaluationConfig(policies=("shortest", "constant:0.3,0.7"), episodes=3, seed=3,
+                              workers=2)
+    reference = evaluate(str(TINY), config, tmp_path / "reference")
+    killed: list[int] = []
+
+    def kill_once(done: int) -> None:
+        if done == 1 and not killed:
+            victim = worker_pids()[0]
+            os.kill(victim, signal.SIGKILL)
+            killed.append(victim)
+
+    with caplog.at_level(logging.WARNING, logger="transrl_sumo.evaluation.evaluate"):
+        episodes = evaluate(str(TINY), config, tmp_path / "killed", progress=kill_once)
+    assert killed
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "\n" not in warnings[0]
+    assert "a SUMO worker died; restarted the workers" in warnings[0]
+    columns = ["policy", "episode", "seed", "ttt", "vehicles", "arrived"]
+    pd.testing.assert_frame_equal(episodes[columns], reference[columns], check_exact=True)
+    assert len((tmp_path / "killed" / "episode_log.jsonl").read_text().splitlines()) == 6
 
 
 def report_text(out: Path) -> str:

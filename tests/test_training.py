@@ -19,7 +19,7 @@ import pandas as pd
 import pytest
 import torch as th
 
-from tests.conftest import TINY
+from tests.conftest import TINY, worker_pids
 from transrl_sumo.cli import main
 from transrl_sumo.errors import TransRLError
 from transrl_sumo.rl import checkpoint as checkpoint_module
@@ -189,7 +189,7 @@ def test_a_killed_sumo_worker_is_recovered_with_the_same_rows(
 
     def kill_once(done: int) -> None:
         if done == 6 and not killed:  # the final checkpoint fails: recovered from the one at 4
-            victim = _worker_pids()[0]
+            victim = worker_pids()[0]
             os.kill(victim, signal.SIGKILL)
             killed.append(victim)
 
@@ -345,16 +345,6 @@ def test_a_failed_train_leaves_no_stray_files(tmp_path: Path, how: str) -> None:
         signal.signal(signal.SIGINT, inherited)
     assert not [name for name in RUN_FILES if (tmp_path / name).exists()]
     assert not (tmp_path / "checkpoints").exists() and not (tmp_path / "tensorboard").exists()
-
-
-def _worker_pids() -> list[int]:
-    """Pids of processes forked by our forkserver (the SUMO workers)."""
-    def parent(pid: str) -> int:
-        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
-
-    pids = [p for p in os.listdir("/proc") if p.isdigit()]
-    servers = {int(p) for p in pids if parent(p) == os.getpid()}
-    return [int(p) for p in pids if parent(p) in servers]
 
 
 def test_train_cli_prints_summary(tmp_path: Path, capsys) -> None:

@@ -9,9 +9,11 @@ workers only read the cache. Results: ``episodes.csv`` (one row per policy and e
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -19,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from transrl_sumo.demand import beta_setting
+from transrl_sumo.errors import SimulationError
 from transrl_sumo.evaluation.episode_log import (
     EPISODE_LOG,
     EpisodeLogWriter,
@@ -44,6 +47,10 @@ from transrl_sumo.settings import (
     validate,
 )
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv, incident_problem
+
+log = logging.getLogger(__name__)
+#: Times the workers are restarted after one of them died (a killed SUMO, out of memory).
+MAX_POOL_RESTARTS = 3
 
 
 def parse_policies(text: str) -> tuple[str, ...]:
@@ -144,7 +151,13 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
 
     Every finished (policy, episode) row is appended to ``out_dir/episode_log.jsonl`` at once
     (fsync'd): a re-run of the same evaluation (e.g. after an interruption) simulates only the
-    episodes missing there and gives the same table (:mod:`.episode_log`).
+    episodes missing there and gives the same table (:mod:`.episode_log`). A SUMO worker that
+    dies (killed, out of memory) restarts the workers, at most :data:`MAX_POOL_RESTARTS` times
+    with one warning line each, and every finished episode is kept.
+
+    Raises:
+        SimulationError: when the workers died more often than that (one line; a re-run
+            continues).
     """
     check_inputs(network, config, out_dir)  # before any solve or simulation
     out_dir = Path(out_dir)
@@ -161,23 +174,43 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
     todo = [i for i in range(len(tasks)) if i not in rows]
     if progress is not None and rows:
         progress(len(rows))
-    if todo:
-        context = multiprocessing.get_context("forkserver")
-        # workers fork from a server that imported torch/SB3/libsumo once (effective only if
-        # the process's forkserver is not running yet)
-        context.set_forkserver_preload([__name__])
-        with ProcessPoolExecutor(max_workers=config.workers, mp_context=context,
-                                 initializer=_init_worker,
-                                 initargs=(str(directory), config)) as pool, \
-                EpisodeLogWriter(log_path) as episode_log:
-            for i, row in zip(todo, pool.map(_run, [tasks[i] for i in todo]), strict=True):
-                episode_log.append(keys[i], row)
-                rows[i] = row
-                if progress is not None:
-                    progress(len(rows))
+    restarts = 0
+    while todo:
+        try:
+            _simulate(directory, config, tasks, keys, todo, rows, log_path, progress)
+        except BrokenProcessPool:
+            restarts += 1
+            if restarts > MAX_POOL_RESTARTS:
+                raise SimulationError(
+                    f"SUMO workers died {restarts} times; {len(rows)} of {len(tasks)} episodes "
+                    f"are kept in {log_path}: re-run the same command to continue") from None
+            log.warning("a SUMO worker died; restarted the workers (%d of %d episodes kept, "
+                        "restart %d of %d)", len(rows), len(tasks), restarts, MAX_POOL_RESTARTS)
+        todo = [i for i in range(len(tasks)) if i not in rows]
     episodes = distinct_model_names(pd.DataFrame([rows[i] for i in range(len(tasks))]))
     write_results(scenario.name, episodes, out_dir, config, scenario.timing.interval)
     return episodes
+
+
+def _simulate(directory: Path, config: EvaluationConfig, tasks: list[tuple[str, int, int]],
+              keys: list[str], todo: list[int], rows: dict[int, dict], log_path: Path,
+              progress: Callable[[int], None] | None) -> None:
+    """Simulate the tasks ``todo`` in a pool of ``config.workers`` SUMO processes, adding each
+    finished row to ``rows`` and to the episode log at once (raises BrokenProcessPool if a
+    worker dies; the rows finished until then are kept)."""
+    context = multiprocessing.get_context("forkserver")
+    # workers fork from a server that imported torch/SB3/libsumo once (effective only if
+    # the process's forkserver is not running yet)
+    context.set_forkserver_preload([__name__])
+    with ProcessPoolExecutor(max_workers=config.workers, mp_context=context,
+                             initializer=_init_worker,
+                             initargs=(str(directory), config)) as pool, \
+            EpisodeLogWriter(log_path) as episode_log:
+        for i, row in zip(todo, pool.map(_run, [tasks[i] for i in todo]), strict=True):
+            episode_log.append(keys[i], row)
+            rows[i] = row
+            if progress is not None:
+                progress(len(rows))
 
 
 def _train_seed(spec: str) -> int | None:
