@@ -22,6 +22,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("ctm",),
     ("dta",),
     ("sumo",),
+    ("calibration",),
     ("assignment",),
     ("policies",),
     ("rl",),

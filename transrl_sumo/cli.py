@@ -365,6 +365,52 @@ def cmd_import(args: argparse.Namespace) -> None:
           f"{result.out} ({result.seconds:.1f} s)")
 
 
+def options_calibrate(parser: argparse.ArgumentParser) -> list[Option]:
+    from transrl_sumo.calibration import CalibrationConfig
+
+    parser.add_argument("network", help=NETWORK_HELP)
+    parser.add_argument("--seeds", type=int, nargs="+", dest="CalibrationConfig.seeds",
+                        default=argparse.SUPPRESS, metavar="N",
+                        help="SUMO seeds to average over, e.g. --seeds 1 2 3 (default: "
+                        f"{CalibrationConfig.seeds})")
+    options = [Option(CalibrationConfig, "seeds", "--seeds")]
+    options += add_settings(parser, CalibrationConfig,
+                            ["window", "light_flow", "light_span", "workers"])
+    parser.add_argument("--out", default=None, metavar="FILE",
+                        help="file to write (default: calibration.toml beside scenario.toml, "
+                        "or the cache if that directory is read-only; only those are loaded "
+                        "with the scenario)")
+    parser.add_argument("--json", action="store_true", help="print one JSON summary")
+    return options
+
+
+def cmd_calibrate(args: argparse.Namespace) -> None:
+    from transrl_sumo.calibration import CalibrationConfig, plan_calibration, run_calibration
+
+    plan = plan_calibration(args.network, config(args, CalibrationConfig), args.out, "--out")
+    update, close = _counter(plan.runs, f"calibrate {plan.scenario.name}", "run")
+    try:
+        report = run_calibration(plan, progress=update)
+    finally:
+        close()
+    summary = {"network": plan.scenario.name, "file": str(report.file), "runs": report.runs,
+               "probe_groups": report.groups, "movements": len(report.movements),
+               "movements_saturated": report.saturated,
+               "links_free_flow_speed": sum(1 for e in report.links.values()
+                                            if e.free_flow_speed is not None),
+               "links_capacity": sum(1 for e in report.links.values()
+                                     if e.capacity is not None),
+               "seconds": round(report.seconds, 1)}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"calibrated {summary['network']}: {summary['movements_saturated']} of "
+              f"{summary['movements']} movement capacities, {summary['links_capacity']} link "
+              f"capacities, {summary['links_free_flow_speed']} free-flow speeds from "
+              f"{report.runs} SUMO runs ({report.groups} probe groups per seed), "
+              f"{report.seconds:.1f} s; wrote {report.file}")
+
+
 #: command -> (help, add its options, run it)
 COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], list[Option]],
                           Callable[[argparse.Namespace], None]]] = {
@@ -376,6 +422,8 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], list[Option]]
     "train": ("train TransRL, SAC or PPO on a network", options_train, cmd_train),
     "evaluate": ("compare policies on common random demand", options_evaluate, cmd_evaluate),
     "reproduce": ("run the whole study for a network", options_reproduce, cmd_reproduce),
+    "calibrate": ("measure the CTM's parameters in SUMO (free-flow speeds, link and turn "
+                  "capacities) into calibration.toml", options_calibrate, cmd_calibrate),
     "import": ("import a network (OSM, SUMO, TNTP, MAC-POSTS) as a scenario directory",
                options_import,
                cmd_import),

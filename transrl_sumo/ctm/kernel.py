@@ -13,7 +13,9 @@ paths. Each step:
 3. within-link boundaries: ``y = min(S_up, R_down)``; every node: the general node model
    (receiving capped by a link's discharge capacity while an incoming cell is congested)
    (:func:`~transrl_sumo.ctm.node_model.general_node_flows`) with turning fractions given by the
-   path composition of each incoming cell and priorities equal to incoming capacities;
+   path composition of each incoming cell and priorities equal to incoming capacities, and
+   the node's turn capacities, if it has any (:class:`MovementArrays`,
+   :func:`~transrl_sumo.ctm.node_model.capped_node_flows`);
 4. each boundary flow is split over paths by their occupancy share of the upstream cell, which
    keeps the paths' order (FIFO) at diverges; a slot's share goes to the slot of the same path in
    the downstream cell (``SlotArrays.next``), or arrives at a sink;
@@ -75,6 +77,14 @@ class NodeArrays(NamedTuple):
     out_cells: np.ndarray  # outgoing cells: first cells of links, or -1 for a sink
 
 
+class MovementArrays(NamedTuple):
+    """Turn capacities per node: node k's are ``capacity[ptr[k]:ptr[k + 1]]``, empty if it has
+    none, else its (n_in, n_out) movements (in the order of ``NodeArrays``) row by row."""
+
+    ptr: np.ndarray  # (K + 1,) int64 offsets into capacity
+    capacity: np.ndarray  # float64, veh per step; inf for a movement without a capacity
+
+
 class PathArrays(NamedTuple):
     """Where each path starts (int64)."""
 
@@ -112,6 +122,7 @@ class CTMArrays(NamedTuple):
     paths: PathArrays
     slots: SlotArrays
     incidents: IncidentArrays
+    movements: MovementArrays
 
 
 @njit(cache=True, error_model="numpy")
@@ -138,6 +149,7 @@ def run_ctm(arrays, departures, n_steps, record_cells):
     internal_up, internal_down = links.internal_up, links.internal_down
     node_in_ptr, node_in = nodes.in_ptr, nodes.in_cells
     node_out_ptr, node_out = nodes.out_ptr, nodes.out_cells
+    node_movement_ptr, node_movement = arrays.movements.ptr, arrays.movements.capacity
     path_queue, queue_slot = arrays.paths.queue, arrays.paths.queue_slot
     slot_ptr, slot_path = arrays.slots.cell_ptr, arrays.slots.path
     slot_next, slot_turn = arrays.slots.next, arrays.slots.turn
@@ -187,6 +199,7 @@ def run_ctm(arrays, departures, n_steps, record_cells):
     turning_buf = np.zeros((max_in, max_out))
     flows_buf = np.zeros((max_in, max_out))
     demand_buf = np.zeros((max_in, max_out))
+    movement_buf = np.full((max_in, max_out), np.inf)
     step = 0
     for step in range(n_steps):
         entered[step + 1] = entered[step]
@@ -263,11 +276,24 @@ def run_ctm(arrays, departures, n_steps, record_cells):
                     for i in range(slot_ptr[ci], slot_ptr[ci + 1]):
                         if n[i] > 0.0:
                             turning_buf[ii, slot_turn[i]] += n[i] / total[ci]
+            m0 = node_movement_ptr[k]
+            capped = node_movement_ptr[k + 1] > m0
             if n_in == 1 and n_out == 1:
                 flows_buf[0, 0] = min(sending_buf[0], receiving_buf[0])
+                if capped and node_movement[m0] < flows_buf[0, 0]:
+                    flows_buf[0, 0] = node_movement[m0]
             else:
-                node_flows_block(n_in, n_out, sending_buf, turning_buf, priority_buf,
-                                 receiving_buf, flows_buf, demand_buf, supply_buf, active_buf)
+                if capped:
+                    for ii in range(n_in):
+                        for jj in range(n_out):
+                            movement_buf[ii, jj] = node_movement[m0 + ii * n_out + jj]
+                    node_flows_block(n_in, n_out, sending_buf, turning_buf, priority_buf,
+                                     receiving_buf, flows_buf, demand_buf, supply_buf,
+                                     active_buf, movement_buf)
+                else:
+                    node_flows_block(n_in, n_out, sending_buf, turning_buf, priority_buf,
+                                     receiving_buf, flows_buf, demand_buf, supply_buf,
+                                     active_buf, None)
             # 4. split every turning flow over the paths making that turn (occupancy shares)
             for ii in range(n_in):
                 ci = node_in[i0 + ii]

@@ -21,13 +21,21 @@ admits at most that many vehicles per step while an incoming cell at its upstrea
 congested (above critical density) — SUMO's lane drops carry more in free flow than they
 discharge from a standing queue.
 
+Turn capacities (optional, per movement): ``scenario.movement_params[(i, j)]`` (veh/h) becomes
+a constraint of the node model at the node between the last cell of link i and the first cell
+of link j, ``C_ij dt / 3600`` veh per step for movement (i, j) alone (FIFO of link i kept, see
+:mod:`transrl_sumo.ctm.node_model`); under a mismatch it is scaled by link i's capacity factor.
+A movement whose links are not both on some path is dropped (it carries nothing); origin queues
+and sinks have none.
+
 Origins are point queues (one per origin link, with unlimited storage) that feed the first
 cell of their link through the upstream node, so an insertion backlog is counted as in SUMO.
 Destinations are sinks attached to the downstream node of the destination link.
 
 :func:`build_ctm` is a pipeline of small steps: check the inputs, fundamental diagrams (with the
 optional mismatch), cells per link (CFL, short-link rule), the memory a loading will need, road
-cells, origin queues, node topology, path routing (queues, slots and turns) and incidents.
+cells, origin queues, node topology (with the turn capacities), path routing (queues, slots
+and turns) and incidents.
 
 Path state is sparse (see :mod:`transrl_sumo.ctm.kernel`): one slot per (cell, path using it),
 so memory and time grow with the total path length in cells, not with cells x paths.
@@ -47,6 +55,7 @@ from transrl_sumo.ctm.kernel import (
     CTMArrays,
     IncidentArrays,
     LinkArrays,
+    MovementArrays,
     NodeArrays,
     PathArrays,
     SlotArrays,
@@ -232,7 +241,8 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
         nodes=topology.arrays(),
         paths=PathArrays(queue=path_queue, queue_slot=queue_slot),
         slots=slots,
-        incidents=_incidents(scenario, config, link_index, fds, road))
+        incidents=_incidents(scenario, config, link_index, fds, road),
+        movements=_movement_capacities(scenario, config, link_index, road, topology, file))
     short_set = set(short)
     fft = [dt if link in short_set else scenario.network.edges[link].length / fd.v
            for link, fd in zip(used, fds, strict=True)]
@@ -416,6 +426,42 @@ def _node_topology(scenario: Scenario, used: list[str], origins: list[str], road
     for destination in sorted({od.destination for od in scenario.ods}):
         outgoing[node_index[edges[destination].to_node]].append(SINK)
     return _Topology(index=node_index, incoming=incoming, outgoing=outgoing)
+
+
+def _movement_capacities(scenario: Scenario, config: CTMConfig, link_index: dict[str, int],
+                         road: _RoadCells, topology: _Topology,
+                         file: Path) -> MovementArrays:
+    """The turn capacities (:class:`~transrl_sumo.ctm.kernel.MovementArrays`): offsets
+    (K + 1,) and, for each node with a movement of ``scenario.movement_params`` between
+    two used links, its (n_in, n_out) block row by row, ``C dt / 3600`` veh per step (C veh/h;
+    times link i's capacity factor under a mismatch), ``np.inf`` for the other movements.
+
+    Raises:
+        ScenarioError: if a movement's links do not meet at a node.
+    """
+    edges = scenario.network.edges
+    factor = np.ones(len(link_index))
+    if config.mismatch is not None:
+        factor = mismatch_factors(len(link_index), *config.mismatch,
+                                  seed=config.mismatch_seed)[:, 1]
+    blocks: dict[int, np.ndarray] = {}
+    for (a, b), capacity in sorted(scenario.movement_params.items()):
+        if a not in link_index or b not in link_index:
+            continue  # on no path: it carries nothing
+        if edges[a].to_node != edges[b].from_node:
+            raise ScenarioError(file, f"movement {a!r} -> {b!r}: {a!r} does not end where "
+                                f"{b!r} starts")
+        k = topology.index[edges[a].to_node]
+        block = blocks.setdefault(k, np.full((len(topology.incoming[k]),
+                                              len(topology.outgoing[k])), np.inf))
+        i, j = link_index[a], link_index[b]
+        block[topology.incoming[k].index(int(road.last[i])),
+              topology.outgoing[k].index(int(road.first[j]))] = (capacity * config.dt / 3600.0
+                                                                 * factor[i])
+    sizes = [blocks[k].size if k in blocks else 0 for k in range(len(topology.incoming))]
+    ptr = np.cumsum([0] + sizes).astype(np.int64)
+    flat = [blocks[k].ravel() for k in sorted(blocks)]
+    return MovementArrays(ptr=ptr, capacity=np.concatenate(flat) if flat else np.zeros(0))
 
 
 def _csr(groups: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:

@@ -13,6 +13,15 @@ incoming capacities it reduces exactly to the special cases used elsewhere:
 FIFO holds per incoming link (all its turning flows are reduced by the same factor), and the
 result is invariant: raising the demand of a supply-constrained inflow changes no flow.
 
+Turn (movement) capacities, :func:`capped_node_flows`: movement (i, j) may pass at most C_ij
+veh per step (``np.inf``: no limit). In the generic class this is one more supply constraint,
+used by movement (i, j) alone: its reduction factor is ``C_ij / (alpha_i beta_ij)``, and when it
+is the most restrictive one, inflow i is supply-constrained by it, ``q_i = C_ij / beta_ij`` and
+every turning flow of i is ``q_i beta_ij`` (FIFO). The supply it leaves unused on the outgoing
+links goes to the other inflows (invariance and maximality as above). A movement whose whole
+demand fits, ``S_i beta_ij <= C_ij``, cannot bind and is skipped, so when no movement capacity
+binds the flows are bit for bit those of :func:`general_node_flows`.
+
 The functions are compiled with numba and are called inside the loading loop; they are also
 plain callables for tests.
 """
@@ -45,6 +54,19 @@ def general_node_flows(sending: np.ndarray, turning: np.ndarray, priority: np.nd
 
 
 @njit(cache=True)
+def capped_node_flows(sending: np.ndarray, turning: np.ndarray, priority: np.ndarray,
+                      receiving: np.ndarray, movement: np.ndarray) -> np.ndarray:
+    """:func:`general_node_flows` with turn capacities ``movement[i, j]`` = C_ij, the most
+    movement (i, j) passes (veh per step; ``np.inf`` where it has none), shape (I, J)."""
+    n_in, n_out = turning.shape
+    flows = np.empty((n_in, n_out))
+    node_flows_block(n_in, n_out, sending, turning, priority, receiving, flows,
+                     np.empty((n_in, n_out)), np.empty(n_out), np.empty(n_in, dtype=np.bool_),
+                     movement)
+    return flows
+
+
+@njit(cache=True)
 def node_flows_into(sending: np.ndarray, turning: np.ndarray, priority: np.ndarray,
                     receiving: np.ndarray, flows: np.ndarray, demand: np.ndarray,
                     supply: np.ndarray, active: np.ndarray) -> None:
@@ -53,15 +75,18 @@ def node_flows_into(sending: np.ndarray, turning: np.ndarray, priority: np.ndarr
     nothing per node and step."""
     n_in, n_out = turning.shape
     node_flows_block(n_in, n_out, sending, turning, priority, receiving, flows, demand, supply,
-                     active)
+                     active, None)
 
 
 @njit(cache=True)
 def node_flows_block(n_in: int, n_out: int, sending: np.ndarray, turning: np.ndarray,
                      priority: np.ndarray, receiving: np.ndarray, flows: np.ndarray,
-                     demand: np.ndarray, supply: np.ndarray, active: np.ndarray) -> None:
+                     demand: np.ndarray, supply: np.ndarray, active: np.ndarray,
+                     movement: np.ndarray | None) -> None:
     """:func:`node_flows_into` on the leading ``n_in`` x ``n_out`` block of larger buffers
-    (the loading loop reuses one set of buffers for every node without taking views)."""
+    (the loading loop reuses one set of buffers for every node without taking views), with
+    the turn capacities ``movement`` (veh per step, ``np.inf`` for none, same block) unless
+    it is None (numba then compiles the function without them)."""
     for i in range(n_in):
         for j in range(n_out):
             flows[i, j] = 0.0
@@ -74,6 +99,7 @@ def node_flows_block(n_in: int, n_out: int, sending: np.ndarray, turning: np.nda
     while True:
         # reduction factor a_j = R~_j / sum_{i in U_j} alpha_i beta_ij for outflows still contested
         best_j = -1
+        best_i = -1  # >= 0: the most restrictive constraint is movement (best_i, best_j)
         best_a = np.inf
         for j in range(n_out):
             weight = 0.0
@@ -85,7 +111,28 @@ def node_flows_block(n_in: int, n_out: int, sending: np.ndarray, turning: np.nda
                 if a < best_a:
                     best_a = a
                     best_j = j
+        if movement is not None:
+            # a movement's own constraint, a_ij = C_ij / (alpha_i beta_ij), only if its whole
+            # demand does not fit (else it cannot bind); only inflow i competes for it
+            for i in range(n_in):
+                if active[i]:
+                    for j in range(n_out):
+                        if demand[i, j] > movement[i, j] and demand[i, j] > EPS:
+                            a = movement[i, j] / (priority[i] * turning[i, j])
+                            if a < best_a:
+                                best_a = a
+                                best_j = j
+                                best_i = i
         if best_j < 0:
+            # no finite constraint left: every remaining turn goes to a sink, and the inflows
+            # still demanding one are demand-constrained
+            for i in range(n_in):
+                if active[i]:
+                    for j in range(n_out):
+                        if demand[i, j] > EPS:
+                            for jj in range(n_out):
+                                flows[i, jj] = demand[i, jj]
+                            break
             break
         # inflows whose whole demand fits under the most restrictive factor are demand-constrained
         any_demand_constrained = False
@@ -98,9 +145,10 @@ def node_flows_block(n_in: int, n_out: int, sending: np.ndarray, turning: np.nda
                     supply[j] -= demand[i, j]
         if any_demand_constrained:
             continue
-        # otherwise every inflow competing for best_j is limited by it (FIFO over its turns)
+        # otherwise every inflow competing for best_j (for a movement: inflow best_i alone) is
+        # limited by it (FIFO over its turns)
         for i in range(n_in):
-            if active[i] and demand[i, best_j] > EPS:
+            if active[i] and demand[i, best_j] > EPS and (best_i < 0 or i == best_i):
                 active[i] = False
                 q = best_a * priority[i]
                 for j in range(n_out):

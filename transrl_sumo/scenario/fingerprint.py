@@ -12,7 +12,8 @@ from transrl_sumo.scenario.model import GuidanceSettings, Scenario, SimulationSe
 
 def scenario_fingerprint(scenario: Scenario) -> str:
     """Hash (hex, 32 chars) of the content of scenario.toml, the node/edge/connection files
-    and the stored UE baseline (``ue_baseline.json``) if the scenario has one.
+    and the stored UE baseline (``ue_baseline.json``) and calibration (``calibration.toml``)
+    if the scenario has them.
 
     Made with :func:`transrl_sumo.cache.cache_key`, for the keys of cached results that depend
     on the scenario (solutions, UE episodes). File names count too, contents by SHA-256.
@@ -27,8 +28,16 @@ def scenario_fingerprint(scenario: Scenario) -> str:
     if scenario.guidance != GuidanceSettings():
         # likewise the guidance mode as simulated (Scenario.with_guidance can override it)
         content["guidance"] = asdict(scenario.guidance)
+    if scenario.movement_params:
+        # the turn capacities the CTM uses (scenario.toml or calibration.toml, or set in code);
+        # none adds nothing (old keys)
+        content["movements"] = sorted([a, b, c] for (a, b), c in
+                                      scenario.movement_params.items())
     if scenario.ue_baseline_file is not None:
         # the stored UE baseline the uncontrolled ODs follow; none adds nothing (old keys)
         content["ue_baseline"] = file_digest(scenario.ue_baseline_file)
+    if scenario.calibration_file is not None:
+        # the calibration.toml merged into the model's parameters; none adds nothing (old keys)
+        content["calibration"] = file_digest(scenario.calibration_file)
     return cache_key("scenario", content)
 

@@ -33,13 +33,14 @@ from transrl_sumo.scenario.ue_baseline import attach_ue_baseline
 SCENARIO_FILE = "scenario.toml"
 
 _TOP_KEYS = {"name", "description", "timing", "reward", "od", "observe", "links", "incident",
-             "simulation", "guidance"}
+             "simulation", "guidance", "movements"}
 _TIMING_KEYS = {"interval", "intervals", "clearance"}
 _REWARD_KEYS = {"scale"}
 _OD_KEYS = {"id", "origin", "destination", "demand", "paths", "k", "max_overlap",
             "controlled", "baseline"}
 _OBSERVE_KEYS = {"links"}
 _LINK_KEYS = {"capacity", "jam_density", "free_flow_speed", "discharge_capacity"}
+_MOVEMENT_KEYS = {"from", "to", "capacity"}
 _INCIDENT_KEYS = {"id", "link", "start", "end", "lanes_closed", "speed"}
 _SIMULATION_KEYS = {"mode", "meso_edge_length", "meso_junction_control", "meso_lane_queue",
                     "meso_tau_ff", "meso_tau_fj", "meso_tau_jf", "meso_tau_jj"}
@@ -244,6 +245,11 @@ def load_scenario(directory: Path | str) -> Scenario:
             reader.fail(f"links.{link}: discharge_capacity ({drop:g}) must not exceed capacity "
                         f"({cap:g})")
 
+    movement_params = read_movements(file, top.raw("movements", []), network)
+    from transrl_sumo.scenario.calibration_file import apply_calibration  # (imports this module)
+    link_params, movement_params, calibration_file = apply_calibration(
+        directory, sources, simulation, network, link_params, movement_params)
+
     incident_tables = top.raw("incident", [])
     if not isinstance(incident_tables, list):
         top.fail("incident must be an array of tables ([[incident]])")
@@ -265,10 +271,12 @@ def load_scenario(directory: Path | str) -> Scenario:
         ods=ods,
         observed_links=observed,
         link_params=link_params,
+        movement_params=movement_params,
         incidents=incidents,
         simulation=simulation,
         guidance=guidance,
         ue_baseline_file=ue_baseline_file,
+        calibration_file=calibration_file,
     )
 
 
@@ -340,6 +348,44 @@ def _read_link_number(reader: _Reader, name: str) -> float:
     value = reader.number(name, positive=True)  # free_flow_speed
     _check_range(reader, reader.key(name), value, MIN_SPEED_M_S, MAX_SPEED_M_S, " m/s")
     return value
+
+
+def read_movements(file: Path, raw: Any, network: RoadNetwork) -> dict[tuple[str, str], float]:
+    """The turn capacities of a ``[[movements]]`` array (``raw``, as parsed from ``file``):
+    (from edge, to edge) -> capacity, veh/h, the most that movement passes, all its lanes
+    together (at most :data:`MAX_CAPACITY_VEH_H_LANE` per lane of ``from``).
+
+    Raises:
+        ScenarioError: naming ``file`` and ``movements[i]``: not an array of tables, an unknown
+            key or edge, a ``to`` that is not a successor of ``from``, a pair given twice, a
+            capacity that is not a positive finite number or above its bound.
+    """
+    if not isinstance(raw, list):
+        raise ScenarioError(file, "movements must be an array of tables ([[movements]])")
+    movements: dict[tuple[str, str], float] = {}
+    first_seen: dict[tuple[str, str], int] = {}
+    for i, table in enumerate(raw):
+        reader = _Reader(file, table, f"movements[{i}]", _MOVEMENT_KEYS)
+        source, target = reader.string("from"), reader.string("to")
+        for key, edge in (("from", source), ("to", target)):
+            if edge not in network.edges:
+                reader.fail(f"{reader.key(key)}: unknown edge {edge!r}")
+        successors = network.edges[source].successors
+        if target not in successors:
+            reader.fail(f"{reader.where}: {target!r} is not a successor of {source!r} "
+                        f"(successors: {', '.join(successors) or 'none'})")
+        lanes = network.edges[source].lanes
+        capacity = reader.number("capacity", positive=True,
+                                 maximum=MAX_CAPACITY_VEH_H_LANE * lanes,
+                                 unit=f" veh/h ({MAX_CAPACITY_VEH_H_LANE:g} veh/h/lane x "
+                                 f"{lanes} lane(s) of {source!r})")
+        pair = (source, target)
+        if pair in first_seen:
+            reader.fail(f"{reader.where}: movement {source!r} -> {target!r} is already given "
+                        f"in movements[{first_seen[pair]}]")
+        first_seen[pair] = i
+        movements[pair] = capacity
+    return movements
 
 
 def _read_od(reader: _Reader, network: RoadNetwork, timing: Timing) -> ODPair:

@@ -288,12 +288,20 @@ class Scenario:
     ods: tuple[ODPair, ...]
     observed_links: tuple[str, ...]
     link_params: Mapping[str, LinkModelParams] = field(default_factory=dict)
+    #: Turn capacities for the physics model (CTM), veh/h: (from edge, to edge) -> the most
+    #: that movement passes, all its lanes together (``[[movements]]``); a movement not listed
+    #: has none. They enter the scenario's fingerprint when there are any.
+    movement_params: Mapping[tuple[str, str], float] = field(default_factory=dict)
     incidents: tuple[Incident, ...] = ()
     simulation: SimulationSettings = SimulationSettings()
     guidance: GuidanceSettings = GuidanceSettings()
     #: The stored UE baseline this scenario's ODs follow (beside scenario.toml or in the
     #: cache), None if there is none; it enters the scenario's fingerprint.
     ue_baseline_file: Path | None = None
+    #: The calibration.toml merged into link_params and movement_params (beside scenario.toml
+    #: or in the cache, :mod:`transrl_sumo.scenario.calibration_file`), None if there is none;
+    #: it enters the scenario's fingerprint.
+    calibration_file: Path | None = None
 
     def with_mode(self, mode: str | None) -> Scenario:
         """This scenario simulated in ``mode`` (``"micro"`` or ``"meso"``); None keeps its own.

@@ -503,14 +503,15 @@ class SumoSession:
         return applied
 
     def add_vehicles(self, od_ids: list[str], path_indices: np.ndarray, departs: np.ndarray,
-                     tags: list[str]) -> None:
+                     tags: list[str], depart_pos: str = "base") -> None:
         """Insert vehicles in the given order: vehicle i of OD ``od_ids[i]`` takes path
         ``path_indices[i]`` at ``departs[i]`` (s) and is named ``{od_ids[i]}.{tags[i]}``.
         Path :data:`~transrl_sumo.sumo.guidance.PREFIX` (en-route ODs only) departs on the
         prefix route and is guided at the OD's decision edge.
 
         Vehicles enter on the best lane at the highest safe speed (``departLane="best"``,
-        ``departSpeed="max"``).
+        ``departSpeed="max"``), at the start of the edge (SUMO's ``departPos`` ``depart_pos``:
+        ``"base"``; the calibration's probes use ``"last"``, behind the last vehicle).
         """
         sim = self._require()
         cutoff = self.scenario.timing.cutoff
@@ -522,7 +523,7 @@ class SumoSession:
         for od_id, p, t, tag in rows:
             vehicle, route = f"{od_id}.{tag}", route_id(od_id, p)
             add(vehicle, route, typeID=VEHICLE_TYPE, depart=str(t), departLane="best",
-                departSpeed="max")
+                departPos=depart_pos, departSpeed="max")
             self._row[vehicle] = len(self.vehicles)
             self.vehicles.append((vehicle, route, t))
             if p == PREFIX and guidance is not None:  # to be guided at its decision edge

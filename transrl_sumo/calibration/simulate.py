@@ -1,0 +1,158 @@
+"""Running SUMO for the calibration: one group of movement probes, or the light-demand run.
+
+Both start SUMO through :class:`~transrl_sumo.sumo.session.SumoSession` on a probe scenario
+(:func:`~transrl_sumo.calibration.probes.probe_scenario`): the calibrated scenario's built
+network, its ``[simulation]`` mode and options, the project's SUMO options (no teleports,
+1 s steps) and its vehicles (default car type, ``departLane="best"``, ``departSpeed="max"``).
+Readings come from libsumo's per-step lists (vehicles departed and arrived, by id) and edge
+getters, in micro and meso alike. libsumo holds one simulation per process: call these in a
+process of their own (the calibration's worker pool).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from transrl_sumo.calibration.probes import MovementProbe, probe_scenario
+from transrl_sumo.demand import departure_times
+from transrl_sumo.scenario.model import RoadNetwork, SimulationSettings
+from transrl_sumo.sumo.session import SumoSession
+
+#: Where a probe's vehicles enter i: behind the last vehicle there (SUMO's ``departPos``).
+#: Inserted at the start of i instead, a lane takes at most ~1650 veh/h at 15-30 m/s (SUMO's
+#: insertion limit with ``departSpeed="max"``), less than a free lane carries (~2250 at
+#: 30 m/s, measured on two-route's e_r1b): movements between the two would look limited.
+DEPART_POS = "last"
+
+
+@dataclass(frozen=True)
+class ProbeReading:
+    """What one probe measured in one run.
+
+    Attributes:
+        discharged: vehicles that arrived at the end of the probe's route in the window
+            (crossed j; for a reference probe, reached the end of i).
+        window: s.
+    """
+
+    discharged: int
+    window: int
+
+    @property
+    def flow(self) -> float:
+        """veh/h."""
+        return self.discharged * 3600.0 / self.window
+
+
+def _od_index(vehicle: str) -> int:
+    """``r12.345`` -> 12 (the probe scenario's vehicle names, ``{od}.{tag}``)."""
+    return int(vehicle[1:vehicle.index(".")])
+
+
+def run_probes(network: RoadNetwork, simulation: SimulationSettings,
+               probes: tuple[MovementProbe, ...], seed: int) -> tuple[ProbeReading, ...]:
+    """Run the probes of one group together (disjoint resources) with SUMO ``--seed seed``.
+
+    Every step, each probe's insertion queue is topped up to ``lanes + 1`` vehicles waiting
+    (depart = now) on its route, inserted behind the last vehicle on i (:data:`DEPART_POS`);
+    arrivals at the route's end are counted per probe in its window ``[start, end)``. The
+    run lasts until the last window ends.
+    """
+    import libsumo
+
+    duration = max(p.end for p in probes)
+    routes = tuple(p.route for p in probes)
+    with tempfile.TemporaryDirectory(prefix="transrl_calibration_") as tmp:
+        scenario = probe_scenario(network, simulation, Path(tmp), "probes", routes, duration)
+        session = SumoSession(scenario)
+        session.start(seed)
+        try:
+            n = len(probes)
+            target = np.array([p.lanes + 1 for p in probes])
+            added = np.zeros(n, dtype=np.int64)
+            waiting = np.zeros(n, dtype=np.int64)
+            discharged = np.zeros(n, dtype=np.int64)
+            starts = np.array([p.start for p in probes])
+            ends = np.array([p.end for p in probes])
+            od_ids = [od.id for od in scenario.ods]
+            for t in range(duration):
+                short = np.flatnonzero(waiting < target)
+                if len(short):
+                    ids, tags = [], []
+                    for k in short:
+                        for _ in range(int(target[k] - waiting[k])):
+                            ids.append(od_ids[k])
+                            tags.append(str(added[k]))
+                            added[k] += 1
+                    waiting[short] = target[short]
+                    session.add_vehicles(ids, np.zeros(len(ids), dtype=np.int64),
+                                         np.full(len(ids), t, dtype=np.int64), tags,
+                                         depart_pos=DEPART_POS)
+                session.advance(t + 1)
+                for vehicle in libsumo.simulation.getDepartedIDList():
+                    waiting[_od_index(vehicle)] -= 1
+                counting = (starts <= t) & (t < ends)
+                for vehicle in libsumo.simulation.getArrivedIDList():
+                    k = _od_index(vehicle)
+                    if counting[k]:
+                        discharged[k] += 1
+        finally:
+            session.close()
+    return tuple(ProbeReading(int(discharged[k]), probe.window)
+                 for k, probe in enumerate(probes))
+
+
+def run_light(network: RoadNetwork, simulation: SimulationSettings,
+              routes: tuple[tuple[tuple[str, ...], int], ...], flow: float, span: int,
+              seed: int) -> tuple[tuple[float, ...], ...]:
+    """Light demand: ``flow`` veh/h on each route, departing evenly over ``[0, span)`` s;
+    per route, the times (s) its vehicles spent on the measured link (from the second
+    they were first on it to the second they were first on the next one, or arrived).
+    The run lasts until every vehicle has arrived (at most ``span`` + 3600 s)."""
+    import libsumo
+
+    duration = span + 3600
+    paths = tuple(route for route, _ in routes)
+    measured = [index for _, index in routes]
+    with tempfile.TemporaryDirectory(prefix="transrl_calibration_") as tmp:
+        scenario = probe_scenario(network, simulation, Path(tmp), "light", paths, duration)
+        session = SumoSession(scenario)
+        session.start(seed)
+        try:
+            count = int(round(flow * span / 3600.0))
+            batches = sorted((int(t), k, j) for k in range(len(paths))
+                             for j, t in enumerate(departure_times(count, 0, span)))
+            session.add_vehicles([scenario.ods[k].id for _, k, _ in batches],
+                                 np.zeros(len(batches), dtype=np.int64),
+                                 np.array([t for t, _, _ in batches], dtype=np.int64),
+                                 [str(j) for _, _, j in batches])
+            times: list[list[float]] = [[] for _ in paths]
+            watch: dict[str, tuple[int, int | None]] = {}  # vehicle -> (route, entry s)
+            route_index = libsumo.vehicle.getRouteIndex
+            t = 0
+            while t < duration:
+                session.advance(t + 1)
+                t += 1
+                for vehicle in libsumo.simulation.getDepartedIDList():
+                    watch[vehicle] = (_od_index(vehicle), None)
+                for vehicle in libsumo.simulation.getArrivedIDList():
+                    k, entry = watch.pop(vehicle, (0, None))
+                    if entry is not None:
+                        times[k].append(float(t - entry))
+                for vehicle, (k, entry) in list(watch.items()):
+                    index = route_index(vehicle)
+                    if entry is None and index >= measured[k]:
+                        entry = t
+                        watch[vehicle] = (k, entry)
+                    if entry is not None and index > measured[k]:
+                        times[k].append(float(t - entry))
+                        del watch[vehicle]
+                if session.ledger.arrived == session.ledger.scheduled:
+                    break
+        finally:
+            session.close()
+    return tuple(tuple(ts) for ts in times)

@@ -1,0 +1,72 @@
+"""Writing the calibration: where (``--out`` or the scenario's default place) and what."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from transrl_sumo.calibration.estimate import LinkEstimate, MovementEstimate
+from transrl_sumo.errors import UsageError
+from transrl_sumo.scenario.calibration_file import render_calibration
+
+HEADER = (
+    "written by `transrl-sumo calibrate`: CTM parameters measured in SUMO on this network.",
+    "Loaded with the scenario when it sits beside scenario.toml; a value given in scenario.toml",
+    "wins, per field. Links: free_flow_speed = length / mean time on the link at light demand",
+    "(junction delay included); capacity (veh/h/lane) = the largest discharge of its movements",
+    "/ its lanes, when all were saturated. Movements: discharge at the stop line of a standing",
+    "queue, veh/h over all lanes, when below what the link delivers alone (the junction binds).",
+)
+
+
+def check_out(out: Path | str, label: str = "--out") -> Path:
+    """An output file path that can be written, checked before any simulation.
+
+    Raises:
+        UsageError: ``"<label> <path>: ..."`` if it is a directory, its directory does not
+            exist or cannot be written.
+    """
+    path = Path(out)
+    if path.is_dir():
+        raise UsageError(f"{label} {path}: is a directory, not a file")
+    parent = path.parent
+    if not parent.is_dir():
+        raise UsageError(f"{label} {path}: directory {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{label} {path}: directory {parent} is not writable")
+    return path
+
+
+def calibration_text(metadata: Mapping[str, Any], links: Mapping[str, LinkEstimate],
+                     movements: Mapping[tuple[str, str], MovementEstimate]) -> str:
+    """calibration.toml's text: links in sorted order with their measured fields, the
+    saturated movements with their per-seed values as comments, the others listed as
+    comments at the end (lower bounds, not constraints)."""
+    tables = {}
+    for link in sorted(links):
+        estimate = links[link]
+        values = {}
+        if estimate.free_flow_speed is not None:
+            values["free_flow_speed"] = estimate.free_flow_speed
+        if estimate.capacity is not None and estimate.capacity > 0:
+            values["capacity"] = estimate.capacity
+        tables[link] = values
+    entries: list[tuple[str, str, float, str]] = []
+    unsaturated: list[str] = []
+    for (i, j) in sorted(movements):
+        m = movements[(i, j)]
+        seeds = ", ".join(f"{f:g}" for f in m.per_seed)
+        if m.saturated and m.flow > 0:
+            entries.append((i, j, m.flow, f"per seed: {seeds} veh/h"))
+        else:
+            reason = ("nothing passed" if m.saturated
+                      else f"about what {i} delivers alone, {m.reference:g} veh/h")
+            unsaturated.append(f"  {i} -> {j}: {m.flow:g} veh/h ({reason}; per seed {seeds})")
+    footer: Sequence[str] = ()
+    if unsaturated:
+        footer = ("", "# movements not written (their discharge is a lower bound, not a",
+                  "# constraint):", *(f"#{line}" for line in unsaturated))
+    return render_calibration(metadata, tables, entries, header=HEADER) + "\n".join(
+        footer) + ("\n" if footer else "")
