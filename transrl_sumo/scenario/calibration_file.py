@@ -48,9 +48,8 @@ from transrl_sumo.errors import ScenarioError, UsageError
 from transrl_sumo.io import atomic_write_text, writable_directory
 from transrl_sumo.scenario.build import NetworkSources, sources_hash
 from transrl_sumo.scenario.load import (
-    _LINK_KEYS,
-    _read_link_number,
     _Reader,
+    read_link_tables,
     read_movements,
     read_scenario_toml,
 )
@@ -125,16 +124,7 @@ def read_calibration(file: Path, network: RoadNetwork) -> Calibration:
     metadata = top.raw("calibration", {})
     if not isinstance(metadata, dict):
         top.fail("calibration must be a table of metadata")
-    tables = top.raw("links", {})
-    if not isinstance(tables, dict):
-        top.fail("links must be a table of per-link tables")
-    links = {}
-    for link, table in tables.items():
-        if link not in network.edges:
-            top.fail(f"links.{link}: unknown edge {link!r}")
-        reader = _Reader(file, table, f"links.{link}", _LINK_KEYS)
-        links[link] = LinkModelParams(**{k: _read_link_number(reader, k) if reader.has(k)
-                                         else None for k in sorted(_LINK_KEYS)})
+    links = read_link_tables(file, top, network)
     movements = read_movements(file, top.raw("movements", []), network)
     return Calibration(file=file, links=links, movements=movements, metadata=metadata)
 

@@ -229,22 +229,7 @@ def load_scenario(directory: Path | str) -> Scenario:
     if len(set(observed)) != len(observed):
         observe.fail("observe.links lists an edge twice")
 
-    links = top.raw("links", {})
-    if not isinstance(links, dict):
-        top.fail("links must be a table of per-link tables")
-    link_params = {}
-    for link, table in links.items():
-        if link not in network.edges:
-            top.fail(f"links.{link}: unknown edge {link!r}")
-        reader = _Reader(file, table, f"links.{link}", _LINK_KEYS)
-        link_params[link] = LinkModelParams(
-            **{k: _read_link_number(reader, k) if reader.has(k) else None
-               for k in sorted(_LINK_KEYS)})
-        drop, cap = link_params[link].discharge_capacity, link_params[link].capacity
-        if drop is not None and cap is not None and drop > cap:
-            reader.fail(f"links.{link}: discharge_capacity ({drop:g}) must not exceed capacity "
-                        f"({cap:g})")
-
+    link_params = read_link_tables(file, top, network)
     movement_params = read_movements(file, top.raw("movements", []), network)
     from transrl_sumo.scenario.calibration_file import apply_calibration  # (imports this module)
     link_params, movement_params, calibration_file = apply_calibration(
@@ -348,6 +333,28 @@ def _read_link_number(reader: _Reader, name: str) -> float:
     value = reader.number(name, positive=True)  # free_flow_speed
     _check_range(reader, reader.key(name), value, MIN_SPEED_M_S, MAX_SPEED_M_S, " m/s")
     return value
+
+
+def read_link_tables(file: Path, top: _Reader, network: RoadNetwork
+                     ) -> dict[str, LinkModelParams]:
+    """The ``[links.ID]`` tables of ``top`` (scenario.toml or calibration.toml), checked: a
+    known edge, each number within its bound, discharge_capacity at most capacity."""
+    links = top.raw("links", {})
+    if not isinstance(links, dict):
+        top.fail("links must be a table of per-link tables")
+    link_params = {}
+    for link, table in links.items():
+        if link not in network.edges:
+            top.fail(f"links.{link}: unknown edge {link!r}")
+        reader = _Reader(file, table, f"links.{link}", _LINK_KEYS)
+        link_params[link] = LinkModelParams(
+            **{k: _read_link_number(reader, k) if reader.has(k) else None
+               for k in sorted(_LINK_KEYS)})
+        drop, cap = link_params[link].discharge_capacity, link_params[link].capacity
+        if drop is not None and cap is not None and drop > cap:
+            reader.fail(f"links.{link}: discharge_capacity ({drop:g}) must not exceed capacity "
+                        f"({cap:g})")
+    return link_params
 
 
 def read_movements(file: Path, raw: Any, network: RoadNetwork) -> dict[tuple[str, str], float]:
