@@ -239,8 +239,9 @@ def test_reproduce_rerun_skips_finished_runs_and_episodes(tmp_path: Path, monkey
 
 
 def test_small_budget_meets_the_half_width_rule_and_the_wall_time_targets() -> None:
-    """No simulation: the plan of ``small`` counted by hand, and its estimate at the slower end
-    of the measured SUMO episode times (two-route 1.5 s, corridor 12 s) within 2 h / 3 h."""
+    """No simulation: the plan of ``small`` counted by hand, and its estimate at the slow end
+    of the measured SUMO episode times (two-route 1.35 s: 1.07-1.35 s per episode and worker in
+    the 87-min study; corridor 12 s) within 2 h / 3 h."""
     from transrl_sumo.evaluation.metrics import t_quantile
     from transrl_sumo.reproduce import BUDGETS, estimated_hours, sumo_workload
 
@@ -249,10 +250,11 @@ def test_small_budget_meets_the_half_width_rule_and_the_wall_time_targets() -> N
     assert t_quantile(0.975, n - 1) * 8.6 / n ** 0.5 <= 1.0  # the pilot's SD, veh·h
     load = sumo_workload(small, "two-route")
     # beta 0.1: 4 references + TransRL before RL + 2 x TransRL + 3 sweep + fallback + 2 x SAC
-    # + 2 x PPO = 15 policies x 300; beta 0.05 and 0.2: 12 policies x 60 and x 100; 2 workers
-    assert load["evaluation"] == (15 * 300 + 12 * 60 + 12 * 100) / 2
-    assert load["runs"] == 10 + 7 + 7  # beta 0.1: 2 + 3 sweep + fallback + 4; else 2 + 1 + 4
-    assert estimated_hours(small, "two-route", 1.5) <= 2.0
+    # + 2 x PPO = 15 policies x 300; beta 0.05 and 0.2: 13 policies (1 sweep) x 60 and x 100;
+    # 2 workers
+    assert load["evaluation"] == (15 * 300 + 13 * 60 + 13 * 100) / 2
+    assert load["runs"] == 10 + 8 + 8  # beta 0.1: 2 + 3 sweep + fallback + 4; else 2 + 1 + 1 + 4
+    assert estimated_hours(small, "two-route", 1.35) <= 2.0
     corridor = sumo_workload(small, "corridor")
     # shared: ue, so-sumo, 2 x SAC, 2 x PPO; per draw: pre-dso, dso, 2 x TransRL, fallback
     assert corridor["evaluation"] == (6 + 3 * 5) * 40 / 2
