@@ -53,8 +53,8 @@ def test_reproduce_smoke_budget(tmp_path: Path) -> None:
 
     report = reproduce("two-route", "smoke", tmp_path)
     text = report.read_text()
-    learners = ["transrl(sigma=0.1)", "sac", "ppo"]  # the fallback run: in the tiny study
-    references = ["ue", "pre-dso", "dso", DP_LABEL, "transrl(sigma=0.1)" + BEFORE_RL]
+    learners = ["transrl(sigma=0.01)", "sac", "ppo"]  # the fallback run: in the tiny study
+    references = ["ue", "pre-dso", "dso", DP_LABEL, "transrl(sigma=0.01)" + BEFORE_RL]
     for policy in references + learners:  # one training seed: no pooled units
         assert f"| {policy} |" in text, policy
     for policy in learners:
@@ -92,7 +92,7 @@ def test_reproduce_smoke_budget(tmp_path: Path) -> None:
         assert training.loc[run, "episodes"] == len(rows)
     # SUMO episodes beside the training ones: the smoke teacher imitates in 1 + 1 episodes
     # and the warm start adds 2 noisy teacher rollouts (TransRL only)
-    run = "transrl(sigma=0.1)"
+    run = "transrl(sigma=0.01)"
     assert training.loc[run, "imitation_episodes"] == 2
     assert training.loc[run, "teacher_rollouts"] == 2
     assert training.loc[run, "sumo_episodes"] == training.loc[run, "episodes"] + 4
@@ -171,14 +171,14 @@ def test_reproduce_rerun_skips_finished_runs_and_episodes(tmp_path: Path, monkey
     network = str(TINY)
     monkeypatch.setitem(study.MISMATCH, network, (0.1, 0.2))
     monkeypatch.setitem(study.BUDGETS, "tiny", study.Budget(
-        "tiny", {network: 2}, {network: 2}, (0.1,), {network: (0.1,)}, 10, 2,
+        "tiny", {network: 2}, {network: 2}, (study.DEFAULT_SIGMA,), {network: (0.1,)}, 10, 2,
         TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=100),
         WarmStartConfig(teacher_rollouts=1, bc_iterations=20, critic_steps=10), n_envs=1,
         train_seeds=(0, 1), mismatch_seeds=(0, 1)))
     reproduce(network, "tiny", tmp_path, workers=1)
     beta_dir = tmp_path / "beta-0.1"
-    fallback = f"transrl(sigma=0.1,fallback={study.FALLBACK_DISTANCE:g})"
-    drawn = ["transrl(sigma=0.1)/seed-0", "transrl(sigma=0.1)/seed-1", f"{fallback}/seed-0"]
+    fallback = f"transrl(sigma=0.01,fallback={study.FALLBACK_DISTANCE:g})"
+    drawn = ["transrl(sigma=0.01)/seed-0", "transrl(sigma=0.01)/seed-1", f"{fallback}/seed-0"]
     shared = ["sac/seed-0", "sac/seed-1", "ppo/seed-0", "ppo/seed-1"]
     runs = [f"draw-{d}/{run}" for d in (0, 1) for run in drawn] + shared
     models = {run: (beta_dir / run / "model.zip").stat().st_mtime_ns for run in runs}
@@ -195,14 +195,14 @@ def test_reproduce_rerun_skips_finished_runs_and_episodes(tmp_path: Path, monkey
     assert {"sac #0", "sac #1", "ppo #0", "ppo #1"} <= set(shared_summary["policy"])
 
     training = pd.read_csv(tmp_path / "training.csv")
-    twin = training[(training["run"] == "transrl(sigma=0.1)") & (training["train_seed"] == 0)]
+    twin = training[(training["run"] == "transrl(sigma=0.01)") & (training["train_seed"] == 0)]
     safe = training[training["run"] == fallback]
     assert list(safe["mismatch_seed"]) == ["0", "1"] and len(twin) == 2
     for (_, on), (_, off) in zip(safe.iterrows(), twin.iterrows(), strict=True):
         rows = pd.read_csv(beta_dir / f"draw-{on['mismatch_seed']}" / drawn[2] / "episodes.csv")
         assert on["share_overridden_steps"] == pytest.approx(
             rows["overridden_steps"].sum() / (len(rows) * 4))  # tiny: 4 intervals
-        line = (f"| 0.1 | {on['mismatch_seed']} | transrl(sigma=0.1) | 0 | "
+        line = (f"| 0.1 | {on['mismatch_seed']} | transrl(sigma=0.01) | 0 | "
                 f"{off['share_worse_than_ue']:.3f} | {on['share_worse_than_ue']:.3f} | "
                 f"{on['share_overridden_steps']:.3f} |")
         assert line in report_text(tmp_path), line
@@ -212,12 +212,12 @@ def test_reproduce_rerun_skips_finished_runs_and_episodes(tmp_path: Path, monkey
                                                     values="ttt")
     assert list(ue.columns) == [0, 1] and (ue[0] == ue[1]).all()  # shared, in every draw
     # pooled over training seeds, then draws: mean of the per-seed, per-draw differences
-    family = episodes[episodes["family"] == "transrl(sigma=0.1)"]
+    family = episodes[episodes["family"] == "transrl(sigma=0.01)"]
     reference = episodes[episodes["policy"] == "pre-dso"].set_index(["mismatch_seed", "seed"])
     diffs = [(rows.set_index(["mismatch_seed", "seed"])["ttt"] - reference["ttt"]).mean()
              for _, rows in family.groupby("train_seed")]
     summary = pd.read_csv(tmp_path / "summary.csv", dtype={"draw": str})
-    pooled = summary[(summary["draw"] == "pooled") & (summary["policy"] == "transrl(sigma=0.1)")]
+    pooled = summary[(summary["draw"] == "pooled") & (summary["policy"] == "transrl(sigma=0.01)")]
     assert pooled["units"].item() == 4  # 2 training seeds x 2 draws
     assert pooled["diff_vs_pre-dso_veh_h"].item() == pytest.approx(sum(diffs) / 2 / 3600)
     assert set(summary["draw"]) == {"0", "1", "pooled"}
@@ -249,11 +249,11 @@ def test_small_budget_meets_the_half_width_rule_and_the_wall_time_targets() -> N
     n = small.evaluation_episodes("two-route", 0.10)
     assert t_quantile(0.975, n - 1) * 8.6 / n ** 0.5 <= 1.0  # the pilot's SD, veh·h
     load = sumo_workload(small, "two-route")
-    # beta 0.1: 4 references + TransRL before RL + 2 x TransRL + 3 sweep + fallback + 2 x SAC
-    # + 2 x PPO = 15 policies x 300; beta 0.05 and 0.2: 13 policies (1 sweep) x 60 and x 100;
+    # beta 0.1: 4 references + TransRL before RL + 2 x TransRL + 2 sweep + fallback + 2 x SAC
+    # + 2 x PPO = 14 policies x 300; beta 0.05 and 0.2: 13 policies (1 sweep) x 60 and x 100;
     # 2 workers
-    assert load["evaluation"] == (15 * 300 + 13 * 60 + 13 * 100) / 2
-    assert load["runs"] == 10 + 8 + 8  # beta 0.1: 2 + 3 sweep + fallback + 4; else 2 + 1 + 1 + 4
+    assert load["evaluation"] == (14 * 300 + 13 * 60 + 13 * 100) / 2
+    assert load["runs"] == 9 + 8 + 8  # beta 0.1: 2 + 2 sweep + fallback + 4; else 2 + 1 + 1 + 4
     assert estimated_hours(small, "two-route", 1.35) <= 2.0
     corridor = sumo_workload(small, "corridor")
     # shared: ue, so-sumo, 2 x SAC, 2 x PPO; per draw: pre-dso, dso, 2 x TransRL, fallback

@@ -94,7 +94,7 @@ def test_episode_log_counts_overridden_steps(tmp_path) -> None:
     config = TrainConfig(algo="transrl", episodes=2, n_envs=2, ue_check=False,
                          fallback_distance=0.0,
                          teacher=TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=50))
-    assert config.label == "transrl(sigma=0.1,fallback=0)"
+    assert config.label == "transrl(sigma=0.01,fallback=0)"
     episodes = train(str(TINY), config, tmp_path)
     assert list(episodes["overridden_steps"]) == [STEPS, STEPS]
 

@@ -117,7 +117,7 @@ def test_train_writes_model_teacher_episodes_and_ue_check(transrl_reference: Pat
     assert meta["mismatch_seed"] == 0 and meta["warm_start"]["behaviour_cloning"] == "copy"
     model = TransRL.load(tmp_path / "model.zip", device="cpu")
     initial = TransRL.load(tmp_path / "initial_model.zip", device="cpu")
-    assert model.teacher.sigma == pytest.approx(0.1) and model.teacher.inputs == (0,)
+    assert model.teacher.sigma == pytest.approx(0.01) and model.teacher.inputs == (0,)
     obs = th.rand((8, 5), generator=th.Generator().manual_seed(0))
     assert th.equal(model.teacher.mean(obs), initial.teacher.mean(obs))  # frozen in training
     counts = json.loads((tmp_path / "finished.json").read_text())["sumo_episodes"]

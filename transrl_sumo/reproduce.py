@@ -137,8 +137,11 @@ def _sigma(entry: float | Sigma) -> Sigma:
     return entry if isinstance(entry, Sigma) else Sigma(float(entry))
 
 
-#: sigma 0.1 read as an SD (the same as a variance of 0.01): the sweep's other reading.
-SD_SIGMA = Sigma(0.10, "sd")
+#: The paper's sigma 0.1 read as a variance (the default until 2026-12-21): the sweep's wide
+#: teacher, 3.2 times the default's spread.
+PAPER_SIGMA = Sigma(0.10)
+#: sigma 0.2 read as an SD (a variance of 0.04): the sweep's other reading, twice the default's.
+SD_SIGMA = Sigma(0.20, "sd")
 
 
 SigmaTable = tuple[float | Sigma, ...] | Mapping[str, tuple[float | Sigma, ...]
@@ -171,8 +174,8 @@ class Budget:
     The ``small`` budget (2 cores). Training: 60 (two-route) / 30 (corridor) episodes per
     run; training seeds 0 and 500 for TransRL at the default sigma, SAC and PPO (disjoint
     training demand, seeds 0-59 and 500-559, below the evaluation seeds 1000..); a sigma sweep
-    at two-route beta 0.1 (sigma 0.05 and 0.2, and 0.1 read as an SD: :data:`SD_SIGMA`) and at
-    beta 0.05 and 0.2 (:data:`SD_SIGMA`) with seed 0 only; the
+    with seed 0 only: the paper's 0.1 (:data:`PAPER_SIGMA`) at every two-route beta and 0.2
+    read as an SD (:data:`SD_SIGMA`) at beta 0.1; the
     safety-fallback run (distance :data:`FALLBACK_DISTANCE`) in every comparison; corridor
     draws 0, 1, 2. Evaluation counts by the rule of issue 8 (:data:`HALF_WIDTH_TARGET`): the
     95 % paired interval of a learner's difference to pre-DSO within +-1 veh·h on two-route at
@@ -187,9 +190,9 @@ class Budget:
     the three), to stay within the wall-time targets.
 
     Wall time of ``small`` on 2 cores (:func:`estimated_hours`: SUMO episode slots x seconds
-    per episode, plus :data:`RUN_OVERHEAD_S` per run): two-route 3290 evaluation + 780
-    training + 140 teacher + 180 UE-check + 74 reference slots and 26 runs, i.e. 85 / 104 /
-    122 min at 1.0 / 1.25 / 1.5 s per episode (target 2 h; measured 87 min with 24 runs);
+    per episode, plus :data:`RUN_OVERHEAD_S` per run): two-route 3140 evaluation + 750
+    training + 130 teacher + 180 UE-check + 74 reference slots and 25 runs, i.e. 82 / 99 /
+    117 min at 1.0 / 1.25 / 1.5 s per episode (target 2 h; measured 87 min with 24 runs);
     corridor 420 + 197 + 90 + 32 + 78 slots and 13 runs, 154 / 168 min at 11 / 12 s per episode
     (target 3 h).
     """
@@ -233,10 +236,11 @@ BUDGETS = {
                     {"two-route": {0.05: 60, 0.10: 300, 0.20: 100}, "corridor": 40},
                     (DEFAULT_SIGMA,), PAPER_BETAS, 100, 20, TeacherConfig(),
                     train_seeds=(0, 500), mismatch_seeds=(0, 1, 2),
-                    sweep={"two-route": {0.05: (SD_SIGMA,), 0.10: (0.05, 0.20, SD_SIGMA),
-                                         0.20: (SD_SIGMA,)}}),
+                    sweep={"two-route": {0.05: (PAPER_SIGMA,), 0.10: (PAPER_SIGMA, SD_SIGMA),
+                                         0.20: (PAPER_SIGMA,)}}),
     "paper": Budget("paper", {"two-route": 300, "corridor": 300},
-                    {"two-route": 400, "corridor": 100}, (0.05, 0.10, 0.20), PAPER_BETAS,
+                    {"two-route": 400, "corridor": 100}, (DEFAULT_SIGMA, 0.05, 0.10, 0.20),
+                    PAPER_BETAS,
                     200, 50, TeacherConfig(rollouts=4, perturbed_rollouts=16),
                     train_seeds=(0, 500), mismatch_seeds=(0, 1, 2),
                     sweep={"two-route": {0.10: (SD_SIGMA,)}}),

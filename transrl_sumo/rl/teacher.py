@@ -51,8 +51,14 @@ TIME_FEATURE = 0
 
 
 def sigma_setting() -> Any:
-    """TransRL's unreliability parameter sigma: 0.1 by default, in (0, 1]."""
-    return setting(0.1, help="TransRL unreliability parameter: the teacher's variance (or SD, "
+    """TransRL's unreliability parameter sigma: 0.01 by default, in (0, 1].
+
+    Read as the paper's variance, 0.01 is a ratio SD of 0.1 at the box centre (pre-squash SD
+    0.2). The paper's 0.1 (pre-squash SD 0.63) made training explore so widely that TransRL lost
+    to pre-DSO on the corridor and at two-route beta 0.2; the narrower teacher won there on
+    training and validation seeds (README, "Issue 8"), so it is the default.
+    """
+    return setting(0.01, help="TransRL unreliability parameter: the teacher's variance (or SD, "
                    "--sigma-kind sd) of the ratio at the box centre", low=0.0, low_open=True,
                    high=1.0, why="a variance on [0, 1] ratios; 0.2 is already nearly flat")
 
