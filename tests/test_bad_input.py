@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -117,20 +118,44 @@ CASES = [
     ("reproduce-out-file", ["reproduce", "two-route", "--out", "{file}"], ["--out", "is a file"]),
     ("reproduce-budget", ["reproduce", "two-route", "--budget", "huge"],
      ["argument --budget: invalid choice"]),
+    # an invalid scenario (or its calibration.toml) is refused before --out is created
+    ("solve-bad-calibration", ["solve", "{bad}", "--method", "so", "--out", "{out}"],
+     ["{bad}/calibration.toml: links.nowhere: unknown edge 'nowhere'"]),
+    ("solve-bad-scenario", ["solve", "{broken}", "--method", "ue", "--out", "{out}/deeper"],
+     ["{broken}/scenario.toml: unknown key 'colour'"]),
+    ("train-bad-calibration", ["train", "{bad}", "--algo", "sac", "--episodes", "2", "--out",
+                               "{out}"], ["{bad}/calibration.toml: links.nowhere"]),
+    ("evaluate-bad-calibration", ["evaluate", "{bad}", "--policies", "ue", "--out", "{out}"],
+     ["{bad}/calibration.toml: links.nowhere"]),
+    ("simulate-bad-calibration", ["simulate", "{bad}"], ["{bad}/calibration.toml: links.nowhere"]),
+    ("baseline-bad-calibration", ["baseline", "{bad}"], ["{bad}/calibration.toml: links.nowhere"]),
+    ("calibrate-bad-scenario", ["calibrate", "{broken}"],
+     ["{broken}/scenario.toml: unknown key 'colour'"]),
+    ("import-bad-source", ["import", "tntp", "{tmp}/garbage.tntp", "{tmp}/garbage.tntp",
+                           "--out", "{out}/scenario"], ["garbage.tntp", "not a TNTP file"]),
 ]
 
 
 @pytest.fixture
 def places(tmp_path: Path) -> dict[str, str]:
     """``{out}`` (not created), ``{file}`` (a file), ``{model}`` (a model.zip whose
-    config.json is corrupt), ``{tmp}``."""
+    config.json is corrupt), ``{bad}`` (the tiny scenario with an invalid calibration.toml),
+    ``{broken}`` (with an invalid scenario.toml), ``{tmp}`` (holding garbage.tntp)."""
     (tmp_path / "a-file").write_text("not a directory\n")
+    (tmp_path / "garbage.tntp").write_text("not a TNTP file\n")
+    bad, broken = tmp_path / "bad", tmp_path / "broken"
+    for directory in (bad, broken):
+        shutil.copytree(TINY, directory)
+    (bad / "calibration.toml").write_text("[links.nowhere]\ncapacity = 1.0\n")
+    toml = broken / "scenario.toml"
+    toml.write_text('colour = "red"\n' + toml.read_text())  # a top-level key
     run = tmp_path / "run"
     run.mkdir()
     (run / "model.zip").write_bytes(b"PK\x05\x06" + bytes(18))  # an empty zip archive
     (run / "config.json").write_text('{"train": {"algo": "sac"')  # truncated
     return {"out": str(tmp_path / "out"), "file": str(tmp_path / "a-file"),
-            "model": str(run / "model.zip"), "tmp": str(tmp_path)}
+            "model": str(run / "model.zip"), "tmp": str(tmp_path), "bad": str(bad),
+            "broken": str(broken)}
 
 
 @pytest.mark.parametrize("argv,texts", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
@@ -146,6 +171,7 @@ def test_bad_input_fails_at_once_in_one_line(argv: list[str], texts: list[str],
     assert len(lines) == 1, captured.err
     assert lines[0].startswith("transrl-sumo: error: "), lines[0]
     for text in texts:
+        text = text.format(**places)
         assert text in lines[0], (text, lines[0])
     assert captured.out == ""  # no episode ran, nothing was reported
     assert elapsed < FAST_S, f"{elapsed:.2f} s: something ran before the check"

@@ -11,6 +11,7 @@ fixed window of whole signal cycles.
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import tomllib
@@ -19,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import worker_pids
 from transrl_sumo.calibration import CalibrationConfig, plan_calibration, run_calibration
 from transrl_sumo.cli import main
 from transrl_sumo.errors import ScenarioError
@@ -145,15 +147,11 @@ def test_link_values_follow_the_rules(calibrated) -> None:
     directory, data = calibrated
     links, movements = data["links"], {(m["from"], m["to"]): m["capacity"]
                                        for m in data["movements"]}
-    network = load_scenario(directory).network
-    # a link whose movements are all limited: the largest discharge over its lanes
-    assert links["mid"]["capacity"] == max(movements[("mid", "east")],
-                                           movements[("mid", "north")]) / network.edges[
-        "mid"].lanes
-    assert links["side"]["capacity"] == max(movements[("side", "east")],
-                                            movements[("side", "north")])
-    assert "capacity" not in links["major"]  # major -> mid is not limited
-    assert "capacity" not in links["f_major"]
+    # no link capacity: where the junction limits every movement of a link (mid, side), the
+    # limit is in its movements, at the node; elsewhere the link passes what its probes pushed
+    assert {("mid", "east"), ("mid", "north"), ("side", "east"), ("side", "north")} <= set(
+        movements)
+    assert all("capacity" not in values for values in links.values())
     # free-flow speed: below the 15 m/s limit (dawdling), far below on the signal approaches
     assert set(links) == {e for p in PATHS.values() for e in p}
     for link, values in links.items():
@@ -168,7 +166,8 @@ def test_calibration_is_loaded_and_explicit_values_win(calibrated, tmp_path: Pat
     directory, data = calibrated
     scenario = load_scenario(directory)
     assert scenario.calibration_file == directory / CALIBRATION_FILE
-    assert scenario.link_params["mid"].capacity == data["links"]["mid"]["capacity"]
+    assert scenario.link_params["mid"].capacity is None  # not calibrated: the default stays
+    assert scenario.link_params["mid"].free_flow_speed == data["links"]["mid"]["free_flow_speed"]
     assert scenario.link_params["f_major"].free_flow_speed == \
         data["links"]["f_major"]["free_flow_speed"]
     assert dict(scenario.movement_params) == {(m["from"], m["to"]): m["capacity"]
@@ -213,19 +212,86 @@ def test_read_only_scenario_calibration_lives_in_the_cache(calibrated, tmp_path:
     shutil.copy(directory / CALIBRATION_FILE, target)
     scenario = load_scenario(copy)
     assert scenario.calibration_file == target
-    assert scenario.link_params["mid"].capacity is not None
+    assert scenario.link_params["mid"].free_flow_speed is not None
+
+
+def children() -> dict[int, str]:
+    """This process's child processes: pid -> command line."""
+    found = {}
+    for pid in (p for p in os.listdir("/proc") if p.isdigit()):
+        try:
+            parent = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+            command = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, ValueError):  # ended meanwhile
+            continue
+        if parent == os.getpid():
+            found[int(pid)] = command
+    return found
+
+
+def assert_no_new_processes(before: tuple[dict[int, str], set[int]]) -> None:
+    """No worker (grandchild) and no forkserver (child) beyond those of ``before``
+    (``children()``, ``set(worker_pids())``); multiprocessing's resource tracker may stay
+    (it is shared by every pool of the process and exits with it)."""
+    assert set(worker_pids()) <= before[1], "a calibration worker outlived the calibration"
+    new = {pid: command for pid, command in children().items() if pid not in before[0]}
+    assert all("resource_tracker" in command for command in new.values()), new
 
 
 def test_same_seeds_give_the_same_file(tmp_path: Path) -> None:
+    """... whatever the workers; and a pool leaves no process behind once calibrate returns."""
     directory = write_network(tmp_path / "det")
     quick = {"seeds": (7,), "window": 90.0, "light_span": 120.0}
     texts = []
+    before = children(), set(worker_pids())
     for workers, name in ((1, "a.toml"), (2, "b.toml")):
         plan = plan_calibration(directory, CalibrationConfig(workers=workers, **quick),
                                 tmp_path / name)
         texts.append(run_calibration(plan).file.read_text())
+        assert_no_new_processes(before)
     assert texts[0] == texts[1]
     assert "[[movements]]" in texts[0] and "seeds = [7]" in texts[0]
+
+
+def test_an_interrupted_calibration_leaves_no_process_and_no_file(make_scenario,
+                                                                  tmp_path: Path) -> None:
+    """Ctrl-C (here: in the progress callback after the first run) while a pool runs: the runs
+    not started are cancelled, the pool and its forkserver stop, nothing is written."""
+    directory = make_scenario(name="tiny-stop")
+    plan = plan_calibration(directory, CalibrationConfig(workers=2, seeds=(7,), window=60.0,
+                                                         light_span=60.0), tmp_path / "c.toml")
+    calls = []
+
+    def interrupt(done: int) -> None:
+        calls.append(done)
+        raise KeyboardInterrupt
+
+    before = children(), set(worker_pids())
+    with pytest.raises(KeyboardInterrupt):
+        run_calibration(plan, progress=interrupt)
+    assert calls == [1] and plan.runs > 3  # interrupted after the first of the runs
+    assert not plan.out.exists()
+    assert_no_new_processes(before)
+
+
+def test_an_invalid_calibration_file_does_not_block_calibrate(make_scenario, capsys) -> None:
+    """calibrate measures anew, so it loads the scenario without the old calibration.toml and
+    replaces it (atomically); every other loader still refuses the old file in one line."""
+    directory = make_scenario(name="tiny-copy")
+    broken = '[links.nowhere]\ncapacity = 1.0\n'
+    (directory / CALIBRATION_FILE).write_text(broken)
+    with pytest.raises(ScenarioError, match="links.nowhere: unknown edge 'nowhere'"):
+        load_scenario(directory)
+    assert main(["calibrate", str(directory), "--seeds", "7", "--window", "60",
+                 "--light-span", "60", "--workers", "1"]) == 0
+    assert f"wrote {directory / CALIBRATION_FILE}" in capsys.readouterr().out
+    data = tomllib.loads((directory / CALIBRATION_FILE).read_text())
+    assert data["calibration"]["network"] == "tiny" and "nowhere" not in data["links"]
+    scenario = load_scenario(directory)  # the new file is valid and loaded
+    assert scenario.calibration_file == directory / CALIBRATION_FILE
+    assert scenario.link_params["b1"].free_flow_speed == data["links"]["b1"]["free_flow_speed"]
+    assert scenario.link_params["a"].capacity == 1800.0  # scenario.toml's own value
+    assert sorted(p.name for p in directory.iterdir() if p.name.startswith(".")) == []
 
 
 @pytest.mark.parametrize("args,message", [

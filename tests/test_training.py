@@ -334,17 +334,20 @@ def test_a_failed_train_leaves_no_stray_files(tmp_path: Path, how: str) -> None:
         os.kill(os.getpid(), signal.SIGINT)  # the first is deferred, the second stops at once
         os.kill(os.getpid(), signal.SIGINT)
 
+    out = tmp_path if how == "two signals" else tmp_path / "run"  # existing / new
     # A known handler to start from: a process started in the background (nohup, `&`)
     # inherits SIGINT ignored, and train() must restore whatever was there.
     inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         with pytest.raises((RuntimeError, KeyboardInterrupt)):
-            train(str(TINY), _ppo(), tmp_path, progress=fail)
+            train(str(TINY), _ppo(), out, progress=fail)
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
     finally:
         signal.signal(signal.SIGINT, inherited)
-    assert not [name for name in RUN_FILES if (tmp_path / name).exists()]
-    assert not (tmp_path / "checkpoints").exists() and not (tmp_path / "tensorboard").exists()
+    assert not [name for name in RUN_FILES if (out / name).exists()]
+    assert not (out / "checkpoints").exists() and not (out / "tensorboard").exists()
+    # an --out this call created is removed again (it is empty); one that existed stays
+    assert out.exists() == (how == "two signals")
 
 
 def test_train_cli_prints_summary(tmp_path: Path, capsys) -> None:

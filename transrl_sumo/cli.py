@@ -162,25 +162,25 @@ def cmd_solve(args: argparse.Namespace) -> None:
         ratios_table,
         solve_assignment,
     )
-    from transrl_sumo.io import atomic_write_text, check_output_dir
+    from transrl_sumo.io import atomic_write_text, output_directory
     from transrl_sumo.scenario import resolve_scenario
 
     spec = config(args, AssignmentSpec)
-    out = check_output_dir(args.out, "--out")
-    scenario = resolve_scenario(args.network)
+    scenario = resolve_scenario(args.network)  # before --out is created: a refused one leaves none
     method = "ue" if spec.method == "due" else spec.method
-    update, close = _counter(spec.max_iterations, f"solve {method} on {spec.model}", "it")
 
     def progress(record) -> None:
         update(record.iteration + 1, gap=f"{record.gap:.4f}", ttt_h=f"{record.ttt / 3600:.1f}")
 
-    try:
-        result = solve_assignment(scenario, spec, use_cache=not args.no_cache,
-                                  on_iteration=progress)
-    finally:
-        close()
-    atomic_write_text(out / "ratios.csv", ratios_table(scenario, result.ratios))
-    atomic_write_text(out / "convergence.csv", convergence_table(result.history))
+    with output_directory(args.out, "--out") as out:  # removed again if the solve fails
+        update, close = _counter(spec.max_iterations, f"solve {method} on {spec.model}", "it")
+        try:
+            result = solve_assignment(scenario, spec, use_cache=not args.no_cache,
+                                      on_iteration=progress)
+        finally:
+            close()
+        atomic_write_text(out / "ratios.csv", ratios_table(scenario, result.ratios))
+        atomic_write_text(out / "convergence.csv", convergence_table(result.history))
     summary = {"network": scenario.name, "method": method, "model": spec.model,
                "ttt_model": result.ttt, "gap": result.gap, "iterations": len(result.history),
                "best_iteration": result.best_iteration, "seconds": result.seconds,
@@ -253,11 +253,9 @@ def options_train(parser: argparse.ArgumentParser) -> list[Option]:
 def cmd_train(args: argparse.Namespace) -> None:
     from pathlib import Path
 
-    from transrl_sumo.io import check_output_dir
     from transrl_sumo.rl.training import TrainConfig, train
 
-    train_config = config(args, TrainConfig)
-    check_output_dir(args.out, "--out")
+    train_config = config(args, TrainConfig)  # train checks --out after loading the scenario
     update, close = _counter(train_config.episodes, f"train {train_config.label}", "ep")
     try:
         episodes = train(args.network, train_config, args.out, resume=args.resume,
@@ -398,15 +396,13 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
                "movements_saturated": report.saturated,
                "links_free_flow_speed": sum(1 for e in report.links.values()
                                             if e.free_flow_speed is not None),
-               "links_capacity": sum(1 for e in report.links.values()
-                                     if e.capacity is not None),
                "seconds": round(report.seconds, 1)}
     if args.json:
         print(json.dumps(summary))
     else:
         print(f"calibrated {summary['network']}: {summary['movements_saturated']} of "
-              f"{summary['movements']} movement capacities, {summary['links_capacity']} link "
-              f"capacities, {summary['links_free_flow_speed']} free-flow speeds from "
+              f"{summary['movements']} movement capacities, "
+              f"{summary['links_free_flow_speed']} free-flow speeds from "
               f"{report.runs} SUMO runs ({report.groups} probe groups per seed), "
               f"{report.seconds:.1f} s; wrote {report.file}")
 
@@ -422,8 +418,8 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], list[Option]]
     "train": ("train TransRL, SAC or PPO on a network", options_train, cmd_train),
     "evaluate": ("compare policies on common random demand", options_evaluate, cmd_evaluate),
     "reproduce": ("run the whole study for a network", options_reproduce, cmd_reproduce),
-    "calibrate": ("measure the CTM's parameters in SUMO (free-flow speeds, link and turn "
-                  "capacities) into calibration.toml", options_calibrate, cmd_calibrate),
+    "calibrate": ("measure the CTM's parameters in SUMO (free-flow speeds, turn capacities) "
+                  "into calibration.toml", options_calibrate, cmd_calibrate),
     "import": ("import a network (OSM, SUMO, TNTP, MAC-POSTS) as a scenario directory",
                options_import,
                cmd_import),

@@ -69,6 +69,43 @@ def check_output_dir(path: Path | str, option: str = "out") -> Path:
     return writable_directory(path, f"{option} {path}")
 
 
+@contextlib.contextmanager
+def output_directory(path: Path | str, option: str = "out") -> Iterator[Path]:
+    """:func:`check_output_dir` for the block; if the block raises, the directories this
+    call created (``path`` and any missing parents) are removed again, each only while empty,
+    so a failed run leaves no empty folder behind (anything written there stays)."""
+    path = Path(path)
+    created = missing_directories(path)
+    out = check_output_dir(path, option)
+    try:
+        yield out
+    except BaseException:
+        remove_empty_directories(created)
+        raise
+
+
+def missing_directories(path: Path | str) -> list[Path]:
+    """``path`` and those of its parents that do not exist yet, innermost first (what
+    creating ``path`` would create)."""
+    path = Path(path)
+    missing = []
+    for directory in (path, *path.parents):
+        if directory.exists():
+            break
+        missing.append(directory)
+    return missing
+
+
+def remove_empty_directories(directories: list[Path]) -> None:
+    """Remove ``directories`` (innermost first, as from :func:`missing_directories`),
+    stopping at the first one that is not empty or cannot be removed."""
+    for directory in directories:
+        try:
+            directory.rmdir()
+        except OSError:
+            return
+
+
 def writable_directory(path: Path, label: str) -> Path:
     """Create ``path`` if needed and check that a file can be written in it.
 

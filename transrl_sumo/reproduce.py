@@ -460,10 +460,10 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
     if budget_name not in BUDGETS:
         raise UsageError(f"budget must be one of {', '.join(BUDGETS)}, got {budget_name!r}")
     check_setting(EvaluationConfig, "workers", workers)
+    steps = resolve_scenario(network).timing.intervals  # before --out: a refused one leaves none
     out = check_output_dir(out_dir or f"runs/reproduce-{network}-{budget_name}", out_label)
     budget = BUDGETS[budget_name]
     say = log or (lambda message: None)
-    steps = resolve_scenario(network).timing.intervals
     timings: dict[str, float] = {}
     all_episodes, curves, train_rows, all_runs = [], {}, [], []
     for beta in budget.betas[network]:

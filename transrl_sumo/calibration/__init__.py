@@ -1,7 +1,8 @@
 """``transrl-sumo calibrate``: the CTM's parameters measured in SUMO on the scenario itself.
 
-Free-flow speeds per link (light demand), discharge capacities per turning movement
-(saturating probes at the stop line, signals as they run) and per link, written as
+Free-flow speeds per link (light demand) and discharge capacities per turning movement
+(saturating probes at the stop line, signals as they run; no link capacities, see
+:mod:`.estimate`), written as
 ``calibration.toml`` (:mod:`transrl_sumo.scenario.calibration_file`), which the scenario loader
 merges under scenario.toml's explicit values. Modules: :mod:`.probes` (what to simulate),
 :mod:`.simulate` (SUMO runs), :mod:`.estimate` (readings to parameters), :mod:`.write` (the

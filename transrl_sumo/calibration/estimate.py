@@ -1,4 +1,4 @@
-"""From readings to CTM parameters: free-flow speeds, movement and link capacities.
+"""From readings to CTM parameters: free-flow speeds and movement capacities.
 
 Rules (every value is the mean over the seeds of the per-seed value):
 
@@ -11,10 +11,12 @@ Rules (every value is the mean over the seeds of the per-seed value):
   reference probe), so the junction, not the supply, set the flow. A movement that passed
   (about) whatever i delivers is no bottleneck of its own; its flow is kept as a lower bound
   in the file's comments but constrains nothing.
-- **link capacity** (veh/h/lane, scenario.toml's unit): the largest discharge of the link's
-  movements / its lanes, when every movement of the link on the scenario's paths was
-  saturated (else the link passes more than some probe could push through it, and the
-  default stays).
+- **no link capacity**: one would be written only for a link with no movement capacity
+  written, and the probes measure limits per movement only, so none is written (scenario.toml's
+  or the default capacity stays). Where the junction limits a link's movements, their turn
+  capacities express the limit at the node (queue at the stop line, the link's FIFO kept); a
+  link capacity there (the rule before: the largest discharge of its movements / its lanes)
+  capped every cell of the link and moved the queue upstream in the CTM.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from transrl_sumo.calibration.simulate import ProbeReading
-from transrl_sumo.scenario.load import MAX_CAPACITY_VEH_H_LANE, MAX_SPEED_M_S, MIN_SPEED_M_S
+from transrl_sumo.scenario.load import MAX_SPEED_M_S, MIN_SPEED_M_S
 from transrl_sumo.scenario.model import RoadNetwork
 
 #: A movement is saturated when it discharges at most 1 - this share of its link's reference
@@ -54,11 +56,10 @@ class LinkEstimate:
     """Calibrated values of one link; None: not measured (the default stays).
 
     Attributes:
-        free_flow_speed: m/s. capacity: veh/h/lane. travel_time: s, the mean time on it.
+        free_flow_speed: m/s. travel_time: s, the mean time on it.
     """
 
     free_flow_speed: float | None
-    capacity: float | None
     travel_time: float | None
 
 
@@ -88,24 +89,15 @@ def free_flow_speed(length: float, travel_times: Sequence[Sequence[float]]) -> f
 
 
 def link_estimates(network: RoadNetwork, used: Sequence[str],
-                   movements: Mapping[tuple[str, str], MovementEstimate],
                    travel_times: Mapping[str, Sequence[Sequence[float]]]
                    ) -> dict[str, LinkEstimate]:
-    """Per used link, its free-flow speed and capacity (module docstring)."""
-    by_link: dict[str, list[MovementEstimate]] = {}
-    for (i, _), estimate in movements.items():
-        by_link.setdefault(i, []).append(estimate)
+    """Per used link, its free-flow speed and mean travel time (module docstring; no link
+    capacity)."""
     out = {}
     for link in used:
-        edge = network.edges[link]
         times = travel_times.get(link, ())
-        mine = by_link.get(link, [])
-        capacity = None
-        if mine and all(m.saturated for m in mine):
-            capacity = round(min(max(m.flow for m in mine) / edge.lanes,
-                                 MAX_CAPACITY_VEH_H_LANE), 1)
         means = [statistics.fmean(ts) for ts in times if ts]
         out[link] = LinkEstimate(
-            free_flow_speed=free_flow_speed(edge.length, times), capacity=capacity,
+            free_flow_speed=free_flow_speed(network.edges[link].length, times),
             travel_time=round(statistics.fmean(means), 2) if means else None)
     return out

@@ -9,11 +9,13 @@ same seeds give the same file, byte for byte.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
+from multiprocessing import forkserver
 from pathlib import Path
 from typing import Any
 
@@ -106,11 +108,13 @@ def plan_calibration(network: str | Path, config: CalibrationConfig,
     Raises:
         UsageError: an unknown network, or an ``out`` that cannot be written (named
             ``out_label``).
-        ScenarioError: an invalid scenario.
+        ScenarioError: an invalid scenario (its calibration file is not read: an invalid
+            one does not block the calibration that replaces it).
     """
     directory = scenario_directory(network)
     path = None if out is None else check_out(out, out_label)
-    scenario = load_scenario(directory)
+    # without its calibration file: measured anew, the old one (even an invalid one) replaced
+    scenario = load_scenario(directory, calibration=False)
     if path is None:
         path = default_location(directory, find_sources(directory), scenario.simulation)
     movements = path_movements(scenario)
@@ -157,6 +161,13 @@ def _tasks(plan: CalibrationPlan) -> list[tuple]:
 
 def _run_all(plan: CalibrationPlan, tasks: list[tuple],
              progress: Callable[[int], None] | None) -> list[Any]:
+    """Every task's result, in task order; ``progress(runs done)`` after each run.
+
+    With more than one worker, the pool is shut down before this returns or raises: on an
+    error (a failed run, an interrupt, ``progress`` raising) the runs not started yet are
+    cancelled and the running ones awaited, so no worker outlives the call; and the
+    forkserver is stopped if this call started it (:func:`_forkserver_of_this_call`).
+    """
     network, simulation = plan.scenario.network, plan.scenario.simulation
     results: list[Any] = [None] * len(tasks)
     if plan.config.workers == 1:
@@ -167,16 +178,47 @@ def _run_all(plan: CalibrationPlan, tasks: list[tuple],
                 progress(k + 1)
         return results
     context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload([__name__])
-    with ProcessPoolExecutor(max_workers=min(plan.config.workers, len(tasks)),
-                             mp_context=context, initializer=_init_worker,
-                             initargs=(network, simulation)) as pool:
-        futures = {pool.submit(_task, task): k for k, task in enumerate(tasks)}
-        for done, future in enumerate(as_completed(futures), start=1):
-            results[futures[future]] = future.result()
-            if progress is not None:
-                progress(done)
+    with _forkserver_of_this_call(context, [__name__]):
+        pool = ProcessPoolExecutor(max_workers=min(plan.config.workers, len(tasks)),
+                                   mp_context=context, initializer=_init_worker,
+                                   initargs=(network, simulation))
+        try:
+            futures = {pool.submit(_task, task): k for k, task in enumerate(tasks)}
+            for done, future in enumerate(as_completed(futures), start=1):
+                results[futures[future]] = future.result()
+                if progress is not None:
+                    progress(done)
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
     return results
+
+
+@contextlib.contextmanager
+def _forkserver_of_this_call(context: Any, preload: list[str]) -> Iterator[None]:
+    """Run the block with ``context``'s forkserver (``preload`` imported by it if the block
+    starts it) and stop the server afterwards if the block started it.
+
+    multiprocessing keeps one forkserver per process from its first use until the process
+    exits; without this, a calibration inside a long-lived process (the tests, a notebook)
+    left it running, idle, after its pool was shut down, and later pools of that process
+    (evaluate's, training's) forked from a server without their own preloads. A server that
+    was running before is left alone (another pool of this process may use it). Stopping it
+    needs multiprocessing's private ``ForkServer._stop`` (CPython 3.8+); where that is
+    missing the server stays, as before. multiprocessing's resource tracker (a process it
+    starts with the first forkserver, shared by every pool of the process) stays; it exits
+    with this process.
+    """
+    server = getattr(forkserver, "_forkserver", None)
+    was_running = getattr(server, "_forkserver_pid", None) is not None
+    context.set_forkserver_preload(preload)  # effective only if the server starts here
+    try:
+        yield
+    finally:
+        stop = getattr(server, "_stop", None)
+        if not was_running and stop is not None:
+            stop()
 
 
 # --------------------------------------------------------------------------- the whole
@@ -204,7 +246,7 @@ def run_calibration(plan: CalibrationPlan, progress: Callable[[int], None] | Non
                                                              readings[(p.from_link,)])
                  for p in plan.probes if p.to_link is not None}
     scenario = plan.scenario
-    links = link_estimates(scenario.network, scenario.used_links, movements, times)
+    links = link_estimates(scenario.network, scenario.used_links, times)
     write_calibration(plan.out, calibration_text(_metadata(plan), links, movements))
     return CalibrationReport(file=plan.out, runs=len(tasks), groups=len(plan.groups),
                              movements=movements, links=links,

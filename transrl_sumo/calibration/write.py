@@ -15,9 +15,9 @@ HEADER = (
     "written by `transrl-sumo calibrate`: CTM parameters measured in SUMO on this network.",
     "Loaded with the scenario when it sits beside scenario.toml; a value given in scenario.toml",
     "wins, per field. Links: free_flow_speed = length / mean time on the link at light demand",
-    "(junction delay included); capacity (veh/h/lane) = the largest discharge of its movements",
-    "/ its lanes, when all were saturated. Movements: discharge at the stop line of a standing",
-    "queue, veh/h over all lanes, when below what the link delivers alone (the junction binds).",
+    "(junction delay included); no capacity (a junction's limit is in its movements, at the",
+    "stop line). Movements: discharge at the stop line of a standing queue, veh/h over all",
+    "lanes, when below what the link delivers alone (the junction binds).",
 )
 
 
@@ -50,8 +50,6 @@ def calibration_text(metadata: Mapping[str, Any], links: Mapping[str, LinkEstima
         values = {}
         if estimate.free_flow_speed is not None:
             values["free_flow_speed"] = estimate.free_flow_speed
-        if estimate.capacity is not None and estimate.capacity > 0:
-            values["capacity"] = estimate.capacity
         tables[link] = values
     entries: list[tuple[str, str, float, str]] = []
     unsaturated: list[str] = []

@@ -6,7 +6,7 @@ written into a temporary sibling directory and built by netconvert (into the cac
 scenario loader would); paths are searched on the built network; ``scenario.toml`` and
 ``README.md`` are written; the directory is validated by loading it with the scenario loader and
 only then renamed to ``--out``. On any error nothing is left in ``--out`` (an earlier import there
-stays as it was).
+stays as it was), and parent directories of ``--out`` that the import created are removed again.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from transrl_sumo.importers.plain import PlainSource, plan_plain
 from transrl_sumo.importers.plan import ImportPlan, plan_scenario
 from transrl_sumo.importers.registry import FORMATS
 from transrl_sumo.importers.writer import MARKER, WRITTEN_FILES, write_network, write_scenario
-from transrl_sumo.io import writable_directory
+from transrl_sumo.io import missing_directories, remove_empty_directories, writable_directory
 from transrl_sumo.scenario.build import build_network, find_sources
 from transrl_sumo.scenario.load import SCENARIO_FILE
 from transrl_sumo.scenario.network import read_network
@@ -78,8 +78,19 @@ def import_network(format_name: str, sources: tuple[Path | str, ...], options: A
         raise UsageError(f"import {format_name} takes {' '.join(entry.sources)}, got "
                          f"{len(sources)} source(s)")
     out = Path(out)
+    created = missing_directories(out.resolve().parent)  # removed again on failure, if empty
     check_out(out)
-    source = entry.read(sources, options)
+    try:
+        return _import_checked(format_name, sources, options, config, out, started)
+    except BaseException:
+        remove_empty_directories(created)
+        raise
+
+
+def _import_checked(format_name: str, sources: tuple[Path, ...], options: Any,
+                    config: ImportConfig, out: Path, started: float) -> ImportSummary:
+    """:func:`import_network` once the format, the sources' count and ``out`` are checked."""
+    source = FORMATS[format_name].read(sources, options)
     if not isinstance(source, PlainSource):
         check_source(source)
     temporary = Path(tempfile.mkdtemp(prefix=f".{out.name}.import-", dir=out.resolve().parent))

@@ -87,7 +87,13 @@ from transrl_sumo.assignment import (
 )
 from transrl_sumo.demand import beta_setting
 from transrl_sumo.errors import SimulationError, UsageError
-from transrl_sumo.io import atomic_path, atomic_write_text, check_output_dir
+from transrl_sumo.io import (
+    atomic_path,
+    atomic_write_text,
+    check_output_dir,
+    missing_directories,
+    remove_empty_directories,
+)
 from transrl_sumo.policies import POLICY_SPECS
 from transrl_sumo.policies.reward_reference import RewardReference, reward_reference
 from transrl_sumo.policies.ue_reference import ue_ttt_per_seed
@@ -508,6 +514,7 @@ def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
         if finished is not None:
             return finished
         checkpoint = _resumable_checkpoint(store, target, scenario.timing.intervals)
+    created = missing_directories(out_dir)
     check_output_dir(out_dir, "--out")
     if checkpoint is None:
         _remove_run_files(out_dir, store)
@@ -529,6 +536,7 @@ def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
     except BaseException:
         if not store.exists() and not (out_dir / "model.zip").exists():
             _remove_run_files(out_dir, store)  # nothing to resume: leave no stray config.json
+            remove_empty_directories(created)  # nor an empty --out this call created
         raise
 
 

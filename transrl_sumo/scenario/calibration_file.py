@@ -29,8 +29,9 @@ fingerprint (:attr:`Scenario.calibration_file`), so every model-dependent cache 
 without one the keys are what they were.
 
 A file that does not parse or fit the network is a one-line
-:class:`~transrl_sumo.errors.ScenarioError` naming it; a file measured for another network or
-other ``[simulation]`` settings loads, with one warning line.
+:class:`~transrl_sumo.errors.ScenarioError` naming it (``calibrate`` does not read it: it loads
+the scenario without it and replaces it); a file measured for another network or other
+``[simulation]`` settings loads, with one warning line.
 """
 
 from __future__ import annotations

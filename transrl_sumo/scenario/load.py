@@ -180,11 +180,16 @@ def read_scenario_toml(file: Path) -> dict:
         raise ScenarioError(file, f"cannot read it ({exc.strerror or exc})") from None
 
 
-def load_scenario(directory: Path | str) -> Scenario:
+def load_scenario(directory: Path | str, *, calibration: bool = True) -> Scenario:
     """Load the scenario in ``directory`` (building its network on first use).
 
+    ``calibration=False`` ignores the scenario's calibration file (neither read nor checked;
+    :attr:`Scenario.calibration_file` is None): for ``transrl-sumo calibrate``, which measures
+    anew and replaces it, so an invalid old file cannot block its own repair.
+
     Raises:
-        ScenarioError: on any invalid or inconsistent input.
+        ScenarioError: on any invalid or inconsistent input (with ``calibration``, an invalid
+            calibration file too).
     """
     directory = Path(directory)
     file = directory / SCENARIO_FILE
@@ -231,9 +236,11 @@ def load_scenario(directory: Path | str) -> Scenario:
 
     link_params = read_link_tables(file, top, network)
     movement_params = read_movements(file, top.raw("movements", []), network)
-    from transrl_sumo.scenario.calibration_file import apply_calibration  # (imports this module)
-    link_params, movement_params, calibration_file = apply_calibration(
-        directory, sources, simulation, network, link_params, movement_params)
+    calibration_file = None
+    if calibration:
+        from transrl_sumo.scenario.calibration_file import apply_calibration  # (imports this)
+        link_params, movement_params, calibration_file = apply_calibration(
+            directory, sources, simulation, network, link_params, movement_params)
 
     incident_tables = top.raw("incident", [])
     if not isinstance(incident_tables, list):
