@@ -40,6 +40,66 @@ def test_k_shortest_paths_are_ordered_by_free_flow_time(make_scenario) -> None:
     assert len(k_shortest_paths(s.network, "in", "out", 5, max_overlap=0.4)) == 1
 
 
+#: A hand-built net for the k-shortest search, 10 m/s everywhere, lengths given (m):
+#: in(100) -> a(100) -> c(100) -> out(100) is the fastest, 40 s; a -> d(100) -> e(100) and
+#: in -> b(100) -> f(200) both take 50 s to the end of out (a tie). r(200) -> back(100) lead
+#: back to n0 through n1, which every path from in passes twice (no turnarounds are built).
+YEN_NODES = """<nodes>
+    <node id="n0" x="0" y="0"/> <node id="n1" x="100" y="0"/> <node id="n2" x="200" y="0"/>
+    <node id="n3" x="200" y="-100"/> <node id="n4" x="300" y="0"/> <node id="n5" x="250" y="80"/>
+    <node id="n6" x="400" y="0"/>
+</nodes>"""
+YEN_EDGES = """<edges>
+    <edge id="in" from="n0" to="n1" speed="10" length="100"/>
+    <edge id="a" from="n1" to="n2" speed="10" length="100"/>
+    <edge id="b" from="n1" to="n3" speed="10" length="100"/>
+    <edge id="c" from="n2" to="n4" speed="10" length="100"/>
+    <edge id="d" from="n2" to="n5" speed="10" length="100"/>
+    <edge id="e" from="n5" to="n4" speed="10" length="100"/>
+    <edge id="f" from="n3" to="n4" speed="10" length="200"/>
+    <edge id="out" from="n4" to="n6" speed="10" length="100"/>
+    <edge id="r" from="n4" to="n1" speed="10" length="200"/>
+    <edge id="back" from="n1" to="n0" speed="10" length="100"/>
+</edges>"""
+
+
+def _yen_scenario(directory: Path, destination: str) -> Path:
+    (directory / "yen.nod.xml").write_text(YEN_NODES)
+    (directory / "yen.edg.xml").write_text(YEN_EDGES)
+    (directory / "scenario.toml").write_text(
+        'name = "yen"\n[timing]\ninterval = 60\nintervals = 1\nclearance = 60\n'
+        f'[[od]]\nid = "x"\norigin = "in"\ndestination = "{destination}"\ndemand = [60.0]\n'
+        'k = 5\nmax_overlap = 1.0\n')
+    return directory
+
+
+def test_k_shortest_paths_by_hand_with_a_tie(tmp_path: Path) -> None:
+    s = load_scenario(_yen_scenario(tmp_path, "out"))
+    fastest, via_d, via_b = ("in", "a", "c", "out"), ("in", "a", "d", "e", "out"), \
+        ("in", "b", "f", "out")
+    assert [s.network.path_free_flow_time(p) for p in (fastest, via_d, via_b)] == [40, 50, 50]
+    # the tie: both 50 s ways are spurs of the fastest path; the one leaving it at an earlier
+    # edge (in -> b) is found first and comes first, though ("in", "a", ...) sorts first
+    assert s.ods[0].paths == (fastest, via_b, via_d)
+    net = s.network
+    assert k_shortest_paths(net, "in", "out", 2, max_overlap=1.0) == (fastest, via_b)
+    # overlap: via_b shares in, out with the fastest path (200 of 500 m), via_d in, a, out (300)
+    assert k_shortest_paths(net, "in", "out", 3, max_overlap=0.5) == (fastest, via_b)
+    assert k_shortest_paths(net, "in", "out", 3, max_overlap=0.3) == (fastest,)
+    # max_candidates bounds the candidates looked at, whatever k
+    assert k_shortest_paths(net, "in", "out", 3, max_overlap=1.0, max_candidates=2) == (fastest,
+                                                                                     via_b)
+    assert k_shortest_paths(net, "a", "out", 3, max_overlap=1.0) == (("a", "c", "out"),
+                                                                     ("a", "d", "e", "out"))
+    assert k_shortest_paths(net, "out", "in", 3) == ()
+
+
+def test_k_without_a_loop_free_path_is_refused(tmp_path: Path) -> None:
+    directory = _yen_scenario(tmp_path, "back")
+    with pytest.raises(ScenarioError, match="every path from 'in' to 'back' passes a junction"):
+        load_scenario(directory)
+
+
 @pytest.mark.parametrize(("replace", "message"), [
     ({"interval =": "interval = 0"}, "timing.interval must be positive"),
     ({"intervals": "intervals = 2.5"}, "timing.intervals must be an integer"),

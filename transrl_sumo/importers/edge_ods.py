@@ -27,12 +27,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from transrl_sumo.errors import ScenarioError
-from transrl_sumo.importers.paths import RoutingGraph, k_paths
+from transrl_sumo.importers.paths import od_paths
 from transrl_sumo.importers.selection import PlannedOD
 from transrl_sumo.importers.sumo_demand import Release
 from transrl_sumo.scenario.load import MAX_PATHS
 from transrl_sumo.scenario.model import RoadNetwork
-from transrl_sumo.scenario.paths import first_gap
+from transrl_sumo.scenario.paths import RoutingGraph, first_gap
 
 
 @dataclass
@@ -167,7 +167,7 @@ def _main_od(key: tuple[str, str], pair: _Pair, routing: RoutingGraph, interval:
     """The pair as an OD with k paths; None if there is no path (only trips can have none:
     given routes were checked)."""
     origin, destination = key
-    paths = k_paths(routing, origin, destination, k, max_overlap)
+    paths = od_paths(routing, origin, destination, k, max_overlap)
     if not paths:
         return None
     return PlannedOD(id=od_id(origin, destination), origin_node=origin,
@@ -184,7 +184,7 @@ def _background_od(key: tuple[str, str], pair: _Pair, routing: RoutingGraph,
     by_path: dict[tuple[str, ...], float] = defaultdict(float)
     for route, vehicles in pair.by_route.items():
         if route is None:
-            shortest = k_paths(routing, origin, destination, 1, 1.0)
+            shortest = od_paths(routing, origin, destination, 1, 1.0)
             if not shortest:
                 continue
             route = shortest[0]

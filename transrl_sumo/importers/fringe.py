@@ -25,8 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from transrl_sumo.errors import ScenarioError
-from transrl_sumo.importers.paths import RoutingGraph, k_paths
+from transrl_sumo.importers.paths import od_paths
 from transrl_sumo.scenario.model import RoadNetwork
+from transrl_sumo.scenario.paths import RoutingGraph
 
 #: Demand of a zone's origin edge, veh/h per lane: light (1/24 of a lane's 1800 veh/h). The
 #: central Helsinki extract clears it in SUMO (micro, no teleports); at twice this it gridlocks.
@@ -72,7 +73,7 @@ def fringe_trips(network: RoadNetwork, coordinates: dict[str, tuple[float, float
     trips: list[FringeTrip] = []
     for i, origin in sorted(origins.items()):
         reached = [(j, dest) for j, dest in sorted(destinations.items())
-                   if j != i and k_paths(routing, origin, dest, 1, 1.0)]
+                   if j != i and od_paths(routing, origin, dest, 1, 1.0)]
         lanes = network.edges[origin].lanes
         trips += [FringeTrip(origin=origin, destination=dest,
                              trips=VEH_H_PER_LANE * lanes / len(reached), zones=(i, j))

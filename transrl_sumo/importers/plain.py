@@ -27,13 +27,14 @@ from transrl_sumo.importers.config import STATIC_HORIZON_S, ImportConfig
 from transrl_sumo.importers.edge_ods import EdgeODs, check_releases, edge_ods, od_id
 from transrl_sumo.importers.fringe import VEH_H_PER_LANE, fringe_trips, node_coordinates
 from transrl_sumo.importers.model import SourceLink, SourceNode
-from transrl_sumo.importers.paths import k_paths, routing_graph
+from transrl_sumo.importers.paths import od_paths
 from transrl_sumo.importers.plan import ImportPlan
 from transrl_sumo.importers.profile import spread_static
 from transrl_sumo.importers.selection import PlannedOD, controlled_ods, observed_links
 from transrl_sumo.importers.sumo_demand import Release
 from transrl_sumo.scenario.load import MAX_EPISODE_S
 from transrl_sumo.scenario.model import RoadNetwork
+from transrl_sumo.scenario.paths import routing_graph
 from transrl_sumo.settings import setting, validate
 from transrl_sumo.sumo_home import sumo_binary
 
@@ -151,7 +152,7 @@ def plan_plain(source: PlainSource, notes: tuple[str, ...], built: RoadNetwork,
             line), an OD without a path, no connected fringe zones.
         UsageError: a source whose demand runs past the longest episode without --horizon.
     """
-    routing = routing_graph(built, frozenset(), frozenset(), frozenset())
+    routing = routing_graph(built)
     interval = config.interval
     if source.releases is not None:
         check_releases(source.releases, built)
@@ -220,7 +221,7 @@ def _fringe_ods(built: RoadNetwork, directory: Path, routing, zones: int,
             id=od_id(trip.origin, trip.destination), origin_node=trip.origin,
             destination_node=trip.destination, origin=trip.origin,
             destination=trip.destination, demand=rates,
-            paths=k_paths(routing, trip.origin, trip.destination, config.k, config.max_overlap),
+            paths=od_paths(routing, trip.origin, trip.destination, config.k, config.max_overlap),
             vehicles=sum(rates) * config.interval / 3600.0))
     return tuple(ods)
 

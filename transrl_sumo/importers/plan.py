@@ -20,7 +20,7 @@ from transrl_sumo.importers.check import fail
 from transrl_sumo.importers.config import STATIC_HORIZON_S, ImportConfig
 from transrl_sumo.importers.model import SourceDemand, SourceLink, SourceNetwork, SourceNode
 from transrl_sumo.importers.network import NetworkPlan
-from transrl_sumo.importers.paths import RoutingGraph, k_paths, routing_graph
+from transrl_sumo.importers.paths import od_paths, zone_routing_graph
 from transrl_sumo.importers.profile import resample, source_horizon, spread_static
 from transrl_sumo.importers.selection import (
     MIN_FREEWAY_SHARE_GAP,
@@ -31,7 +31,7 @@ from transrl_sumo.importers.selection import (
 from transrl_sumo.importers.zones import VIRTUAL_LENGTH_M
 from transrl_sumo.scenario.load import MAX_PATHS
 from transrl_sumo.scenario.model import RoadNetwork
-from transrl_sumo.scenario.paths import first_gap
+from transrl_sumo.scenario.paths import RoutingGraph, first_gap
 
 #: Factor on freeway links' free-flow time in the search of an OD's arterial alternative.
 FREEWAY_PENALTY = 3.0
@@ -85,8 +85,8 @@ def plan_scenario(source: SourceNetwork, network: NetworkPlan, built: RoadNetwor
     interval = config.interval
     horizon = _horizon(source, config)
     intervals = horizon // interval
-    routing = routing_graph(built, network.zones, frozenset(network.origin_edge.values()),
-                            frozenset(network.destination_edge.values()))
+    routing = zone_routing_graph(built, network.zones, frozenset(network.origin_edge.values()),
+                                 frozenset(network.destination_edge.values()))
     freeway = frozenset(link.id for link in network.links if link.freeway)
     share = _freeway_share(built, freeway, network.connectors)
     arterial = (replace(routing, cost={e: c * FREEWAY_PENALTY if e in freeway else c
@@ -156,7 +156,7 @@ def _paths(source: SourceNetwork, entry: SourceDemand, routing: RoutingGraph, fi
                      f"SUMO network ({gap}; netconvert builds no movement turning back by 160 "
                      "degrees or more)")
         return paths
-    paths = k_paths(routing, first, last, config.k, config.max_overlap)
+    paths = od_paths(routing, first, last, config.k, config.max_overlap)
     if not paths:
         fail(source, entry.where, f"no path from node {entry.origin} to node "
              f"{entry.destination} (zones may not be passed through, nor movements turning "
@@ -180,7 +180,7 @@ def _with_arterial(paths: tuple[tuple[str, ...], ...], arterial: RoutingGraph, f
     """``paths`` and, if it is a genuine alternative, the OD's arterial path (module doc)."""
     if len(paths) >= MAX_PATHS:
         return paths
-    found = k_paths(arterial, first, last, 1, 1.0)
+    found = od_paths(arterial, first, last, 1, 1.0)
     if not found or found[0] in paths:
         return paths
     if share(found[0]) > min(map(share, paths)) - MIN_FREEWAY_SHARE_GAP + 1e-12:

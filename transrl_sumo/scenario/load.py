@@ -27,7 +27,13 @@ from transrl_sumo.scenario.model import (
     decision_edge_problem,
 )
 from transrl_sumo.scenario.network import read_network
-from transrl_sumo.scenario.paths import first_gap, k_shortest_paths, reachable
+from transrl_sumo.scenario.paths import (
+    RoutingGraph,
+    first_gap,
+    k_shortest_paths,
+    reachable,
+    routing_graph,
+)
 from transrl_sumo.scenario.ue_baseline import attach_ue_baseline
 
 SCENARIO_FILE = "scenario.toml"
@@ -210,7 +216,8 @@ def load_scenario(directory: Path | str) -> Scenario:
     od_tables = top.raw("od")
     if not isinstance(od_tables, list) or not od_tables:
         top.fail("at least one [[od]] table is required")
-    ods = tuple(_read_od(_Reader(file, t, f"od[{i}]", _OD_KEYS), network, timing)
+    routing = routing_graph(network)  # shared by the ODs given as k (its search caches)
+    ods = tuple(_read_od(_Reader(file, t, f"od[{i}]", _OD_KEYS), network, routing, timing)
                 for i, t in enumerate(od_tables))
     ids = [od.id for od in ods]
     duplicates = sorted({i for i in ids if ids.count(i) > 1})
@@ -395,7 +402,8 @@ def read_movements(file: Path, raw: Any, network: RoadNetwork) -> dict[tuple[str
     return movements
 
 
-def _read_od(reader: _Reader, network: RoadNetwork, timing: Timing) -> ODPair:
+def _read_od(reader: _Reader, network: RoadNetwork, routing: RoutingGraph,
+             timing: Timing) -> ODPair:
     od_id = reader.string("id")
     where = f"{reader.where} ({od_id})"
     origin = reader.string("origin")
@@ -443,7 +451,11 @@ def _read_od(reader: _Reader, network: RoadNetwork, timing: Timing) -> ODPair:
         max_overlap = reader.number("max_overlap", 0.9, positive=True)
         if max_overlap > 1:
             reader.fail(f"{where}: max_overlap must be in (0, 1]")
-        paths = list(k_shortest_paths(network, origin, destination, k, max_overlap))
+        paths = list(k_shortest_paths(network, origin, destination, k, max_overlap,
+                                      routing=routing))
+        if not paths:
+            reader.fail(f"{where}: every path from {origin!r} to {destination!r} passes a "
+                        "junction twice; give 'paths' (edge lists) instead of 'k'")
 
     controlled = reader.boolean("controlled", True)
     if reader.has("baseline"):
