@@ -247,3 +247,37 @@ def test_cli_sumo_mode_overrides_the_scenario(tmp_path, capsys) -> None:
     assert episode["ttt"] == totals["totalTravelTime"] + totals["totalDepartDelay"]
     assert main(["simulate", str(TINY), "--sumo-mode", "mesa"]) == 2
     assert "--sumo-mode: invalid choice: 'mesa'" in capsys.readouterr().err
+
+
+def test_evaluate_in_meso_gives_sumo_statistics_and_is_another_evaluation(tmp_path,
+                                                                          capsys) -> None:
+    """``evaluate --sumo-mode meso``: the episode's TTT is the meso env's and SUMO's own
+    totalTravelTime + totalDepartDelay; the same evaluation in micro into the same directory
+    reuses none of its episodes."""
+    import json
+
+    import pandas as pd
+
+    out = tmp_path / "evaluation"
+    argv = ["evaluate", str(TINY), "--policies", "shortest", "--episodes", "1", "--seed",
+            "5", "--beta", "0.1", "--workers", "1", "--out", str(out)]
+    assert main([*argv, "--sumo-mode", "meso"]) == 0
+    assert "SUMO meso" in capsys.readouterr().out  # the summary's title
+    meso = pd.read_csv(out / "episodes.csv").iloc[0]
+    assert json.loads((out / "evaluation.json").read_text())["sumo_mode"] == "meso"
+    stats_file = tmp_path / "stats.xml"
+    env = RoutingEnv(load_scenario(TINY).with_mode("meso"), EnvConfig(beta=0.1, sumo=SumoOptions(
+        extra_args=("--statistic-output", str(stats_file)))))
+    _, infos = _run(env, 1.0, seed=5)  # shortest = action 1: everyone on 'a'
+    env.close()
+    stats = trip_statistics(stats_file)
+    assert meso["ttt"] == infos[-1]["ttt"] == stats["totalTravelTime"] + stats["totalDepartDelay"]
+    assert meso["arrived"] == meso["vehicles"] == stats["count"] > 50
+    assert main(argv) == 0  # micro (the scenario's own): another evaluation
+    capsys.readouterr()
+    assert len((out / "episode_log.jsonl").read_text().splitlines()) == 2
+    micro = pd.read_csv(out / "episodes.csv").iloc[0]
+    assert micro["vehicles"] == meso["vehicles"] and micro["ttt"] != meso["ttt"]
+    assert main([*argv, "--sumo-mode", "micro"]) == 0  # the scenario's own mode = no flag
+    capsys.readouterr()
+    assert len((out / "episode_log.jsonl").read_text().splitlines()) == 2

@@ -15,13 +15,16 @@ import signal
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import torch as th
 
-from tests.conftest import TINY, worker_pids
+from tests.conftest import TINY, tiny_toml, worker_pids
 from transrl_sumo.cli import main
 from transrl_sumo.errors import TransRLError
+from transrl_sumo.policies.reward_reference import reward_reference
+from transrl_sumo.policies.ue_reference import ue_ttt_per_seed
 from transrl_sumo.rl import checkpoint as checkpoint_module
 from transrl_sumo.rl.baselines import ALGORITHMS, AlgorithmChoice
 from transrl_sumo.rl.checkpoint import CheckpointStore
@@ -32,6 +35,7 @@ from transrl_sumo.rl.training import (
     TrainConfig,
     TrainingInterrupted,
     checkpoint_due,
+    is_finished,
     planned_episodes,
     record_differences,
     run_record,
@@ -40,6 +44,7 @@ from transrl_sumo.rl.training import (
 from transrl_sumo.rl.transrl import TransRL
 from transrl_sumo.rl.vec_env import SeedSchedule
 from transrl_sumo.rl.warm_start import WarmStartConfig
+from transrl_sumo.scenario import load_scenario
 from transrl_sumo.sumo import RoutingEnv
 
 QUICK_TEACHER = TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=100)
@@ -266,7 +271,8 @@ def finished_run(tmp_path: Path, sac_reference: Path) -> Path:
 
 
 @pytest.mark.parametrize("change", [{"algo": "ppo"}, {"seed": 1}, {"n_envs": 1},
-                                    {"beta": 0.2}])
+                                    {"beta": 0.2}, {"incidents": ("crash",)},
+                                    {"sumo_mode": "meso"}, {"guidance": "en-route"}])
 def test_resume_with_another_configuration_is_refused_before_writing(
         finished_run: Path, change: dict) -> None:
     before = _snapshot(finished_run)
@@ -380,3 +386,90 @@ def test_another_learners_hyperparameters_leave_a_run_record_unchanged() -> None
                               run_record(TINY, "tiny", ppo, replace(other_ppo, algo="ppo")),
                               BOOKKEEPING) == [
         "algorithm.ppo.learning_rate: 0.001 there, 0.0005 here"]
+
+
+# -- the simulated system: --incident, --sumo-mode, --guidance ---------------------------------
+# A 2-episode SAC run with 2 workers acts at random (SB3's warm-up before learning_starts, from
+# the seeded action space), so its two episodes take the very actions of the reference's first
+# two: only the simulated system differs.
+
+
+def test_train_in_meso_records_the_mode_and_learns_from_meso_loops(
+        tmp_path: Path, sac_reference: Path, capsys) -> None:
+    argv = ["train", str(TINY), "--algo", "sac", "--episodes", "2", "--n-envs", "2",
+            "--no-ue-check", "--out", str(tmp_path)]
+    assert main([*argv, "--sumo-mode", "meso"]) == 0
+    assert json.loads(capsys.readouterr().out)["episodes"] == 2
+    for record in (json.loads((tmp_path / "config.json").read_text()),
+                   json.loads((tmp_path / "finished.json").read_text())["config"]):
+        assert {k: record["train"][k] for k in ("incidents", "sumo_mode", "guidance")} == {
+            "incidents": [], "sumo_mode": "meso", "guidance": None}
+    rows = pd.read_csv(tmp_path / "episodes.csv")
+    micro = pd.read_csv(sac_reference / "episodes.csv").head(2)
+    assert list(rows["seed"]) == [0, 1] and (rows["arrived"] == rows["vehicles"]).all()
+    assert (rows["vehicles"] == micro["vehicles"]).all()  # the same demand
+    assert (rows["ttt"] != micro["ttt"]).all()  # the same actions in another model
+    # what the learner saw: SUMO's meso loop counts and space-mean speeds, not E1 zeros
+    checkpoint = CheckpointStore(tmp_path / "checkpoints").latest()
+    model = ALGORITHMS["sac"].load(checkpoint.model_path, device="cpu")
+    model.load_replay_buffer(checkpoint.replay_buffer_path)
+    stored = model.replay_buffer.next_observations[:model.replay_buffer.pos].reshape(-1, 5)
+    assert stored.shape == (8, 5)  # 4 steps x 2 workers: [t, flow a, flow b1, speed a, b1]
+    flows, speeds = stored[:, 1:3], stored[:, 3:5]
+    vehicles = flows * np.array([1800, 3600]) * 60 / 3600  # per 60-s interval, lanes 1 and 2
+    np.testing.assert_allclose(vehicles, np.round(vehicles), atol=1e-3)  # loop counts
+    assert (vehicles.sum(axis=0) > 10).all()  # random splits: both routes carry traffic
+    assert np.all((speeds > 0) & (speeds <= 2))
+    # another mode is another run: refused in one line, nothing written
+    before = _snapshot(tmp_path)
+    assert main([*argv, "--sumo-mode", "micro", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "train.sumo_mode: 'meso' there, None here" in err
+    assert _snapshot(tmp_path) == before
+
+
+#: An incident UE feels (UE sends nobody over b1 while tiny's "crash" blocks it): 'a' at 3 m/s.
+SLOW_A = ('\n[[incident]]\nid = "slow-a"\nlink = "a"\nstart = 30\nend = 200\nlanes_closed = 0\n'
+          'speed = 3.0\n')
+
+
+def test_train_with_an_incident_applies_it_in_every_sumo_episode(
+        tmp_path: Path, sac_reference: Path, make_scenario) -> None:
+    scenario_dir = make_scenario(tiny_toml() + SLOW_A)
+    config = _sac(episodes=2, incidents=("slow-a",), ue_check=True)
+    episodes = train(str(scenario_dir), config, tmp_path / "run")
+    record = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert record["train"]["incidents"] == ["slow-a"] and record["train"]["sumo_mode"] is None
+    plain = pd.read_csv(sac_reference / "episodes.csv").head(2)  # tiny without the incident
+    # the same actions with 'a' at 3 m/s for 170 s: every episode slower
+    assert (episodes["vehicles"] == plain["vehicles"]).all()
+    assert (episodes["ttt"] > plain["ttt"] + 100).all()
+    # the UE comparison and the reward's reference rollouts ran with the incident too
+    scenario = load_scenario(scenario_dir)
+    ue = ue_ttt_per_seed(scenario, [0, 1], config.beta, config.sumo_iterations)
+    assert (episodes["ue_ttt"] > pd.Series([ue[0], ue[1]]) + 100).all()
+    # Fbar: fewer vehicles finished by the interval ends
+    assert sum(record["reward"]["baseline"]) < sum(reward_reference(scenario,
+                                                                    config.beta).baseline)
+    # another incident set is another run
+    with pytest.raises(TransRLError, match=r"train\.incidents: \['slow-a'\] there, \[\] here"):
+        train(str(scenario_dir), _sac(episodes=2, ue_check=True), tmp_path / "run",
+              resume=True)
+
+
+def test_a_run_recorded_before_the_simulation_settings_still_resumes(finished_run: Path) -> None:
+    """A config.json without incidents, sumo_mode, guidance (written before they existed)
+    means their defaults: the run is still finished for the default configuration, and for
+    the scenario's own modes given explicitly."""
+    for name in ("config.json", "finished.json"):
+        data = json.loads((finished_run / name).read_text())
+        record = data if name == "config.json" else data["config"]
+        for key in ("incidents", "sumo_mode", "guidance"):
+            del record["train"][key]
+        (finished_run / name).write_text(json.dumps(data, indent=2))
+    before = _snapshot(finished_run)
+    for config in (_sac(), _sac(sumo_mode="micro", guidance="departure")):
+        assert is_finished(finished_run, str(TINY), config)
+        assert len(train(str(TINY), config, finished_run, resume=True)) == 6
+    assert not is_finished(finished_run, str(TINY), _sac(sumo_mode="meso"))
+    assert _snapshot(finished_run) == before

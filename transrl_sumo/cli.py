@@ -77,24 +77,17 @@ def cmd_networks(args: argparse.Namespace) -> None:
 def options_simulate(parser: argparse.ArgumentParser) -> list[Option]:
     from transrl_sumo.policies import AssignmentContext
     from transrl_sumo.policies.rollout import SimulateConfig
-    from transrl_sumo.scenario.model import GUIDANCE_MODES, SIMULATION_MODES
     from transrl_sumo.sumo.env import EnvConfig
 
     parser.add_argument("network", help=NETWORK_HELP)
-    options = add_settings(parser, SimulateConfig, ["policy", "episodes", "seed"])
+    options = add_settings(parser, SimulateConfig,
+                           ["policy", "episodes", "seed", "sumo_mode", "guidance"])
     options += add_settings(parser, EnvConfig, ["beta", "incidents"],
                             flags={"incidents": "--incident"})
     parser.add_argument("--json", action="store_true", help="one JSON object per episode")
     parser.add_argument("--gui", action="store_true", help="run sumo-gui (needs a display)")
     parser.add_argument("--sumo-args", default="", metavar="ARGS",
                         help='extra SUMO options, e.g. "--statistic-output s.xml"')
-    parser.add_argument("--sumo-mode", choices=SIMULATION_MODES, default=None,
-                        help="SUMO's model, microscopic or mesoscopic (default: the scenario's "
-                        "[simulation] mode, micro if it has none)")
-    parser.add_argument("--guidance", choices=GUIDANCE_MODES, default=None,
-                        help="where path ratios apply: at departure, or en route at each "
-                        "controlled OD's decision edge (default: the scenario's [guidance] "
-                        "mode, departure if it has none)")
     return options + add_settings(parser, AssignmentContext, ["mismatch", "mismatch_seed"])
 
 
@@ -104,13 +97,13 @@ def cmd_simulate(args: argparse.Namespace) -> None:
     from transrl_sumo.rl.learned import policy_from_spec
     from transrl_sumo.scenario import resolve_scenario
     from transrl_sumo.sumo import EnvConfig, RoutingEnv, SumoOptions
+    from transrl_sumo.sumo.env import simulated_scenario
 
     run = config(args, SimulateConfig)
     context = config(args, AssignmentContext)
     env_config = config(args, EnvConfig,
                         sumo=SumoOptions.from_string(args.sumo_args, gui=args.gui))
-    scenario = resolve_scenario(args.network).with_mode(args.sumo_mode).with_guidance(
-        args.guidance)
+    scenario = simulated_scenario(resolve_scenario(args.network), run.sumo_mode, run.guidance)
     env_config.check_scenario(scenario)
     policy = policy_from_spec(run.policy, scenario, context)
     env = RoutingEnv(scenario, env_config)
@@ -241,9 +234,10 @@ def options_train(parser: argparse.ArgumentParser) -> list[Option]:
     options = add_settings(
         parser, TrainConfig,
         ["algo", "episodes", "sigma", "sigma_kind", "alpha", "beta", "seed", "n_envs",
-         "mismatch", "mismatch_seed", "warm_start", "fallback_distance", "checkpoint_episodes",
-         "sumo_iterations", "ue_check"],
-        flags={"checkpoint_episodes": "--checkpoint-every", "sumo_iterations": "--ue-iterations"},
+         "incidents", "sumo_mode", "guidance", "mismatch", "mismatch_seed", "warm_start",
+         "fallback_distance", "checkpoint_episodes", "sumo_iterations", "ue_check"],
+        flags={"checkpoint_episodes": "--checkpoint-every", "sumo_iterations": "--ue-iterations",
+               "incidents": "--incident"},
         required=["algo", "episodes"])
     parser.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     parser.add_argument("--out", required=True, metavar="DIR", help="directory of the run")
@@ -278,7 +272,8 @@ def options_evaluate(parser: argparse.ArgumentParser) -> list[Option]:
 
     parser.add_argument("network", help=NETWORK_HELP)
     options = add_settings(parser, EvaluationConfig,
-                           ["policies", "episodes", "seed", "beta", "incidents", "workers"],
+                           ["policies", "episodes", "seed", "beta", "incidents", "sumo_mode",
+                            "guidance", "workers"],
                            flags={"incidents": "--incident"})
     options += add_settings(parser, AssignmentContext, ["mismatch", "mismatch_seed"])
     parser.add_argument("--out", required=True, metavar="DIR", help="directory of the results")

@@ -3,8 +3,9 @@
 ``<out>/episode_log.jsonl`` holds one JSON object per line, ``{"key": ..., "row": {...}}``,
 appended (flushed and fsync'd) as each (policy, episode) finishes. The key is a hash of
 everything the row depends on (:func:`episode_keys`): the content of the scenario's files, beta,
-incidents, the assignment settings, the policy specification (for a trained model also the
-SHA-256 of its model.zip and config.json), the episode index and its seed. A re-run of an
+incidents, the SUMO mode and guidance overrides (when given), the assignment settings, the
+policy specification (for a trained model also the SHA-256 of its model.zip and config.json),
+the episode index and its seed. A re-run of an
 evaluation reuses the rows whose keys it needs and simulates only the others; a torn last line
 (a crash while writing) is dropped. Lines of other evaluations into the same directory stay in
 the file, unused. Not in the key: the toolkit's own code (after changing it, delete the file).
@@ -44,6 +45,9 @@ def episode_keys(scenario_dir: Path, config: Any, tasks: Iterable[tuple[str, int
     common = {"scenario": _scenario_digest(scenario_dir), "beta": config.beta,
               "incidents": list(config.incidents),
               "context": json.loads(json.dumps(asdict(config.context), default=str))}
+    for name in ("sumo_mode", "guidance"):  # an override; none (the scenario's own) adds
+        if getattr(config, name, None) is not None:  # nothing: earlier keys stay valid
+            common[name] = getattr(config, name)
     identities: dict[str, dict[str, Any]] = {}
     keys = []
     for spec, episode, seed in tasks:

@@ -5,6 +5,11 @@ policies it was asked for. Assignment-based policies are solved once in the pare
 workers only read the cache. Results: ``episodes.csv`` (one row per policy and episode),
 ``summary.csv`` / ``summary.md`` (mean, SD, CVaR, CTTRaR against ``ue``), ``ttt.png`` and
 ``policy_evolution.png``, all written atomically into the output directory.
+
+``sumo_mode`` and ``guidance`` override the scenario's own modes for every policy (an
+assignment-based policy solved in SUMO is solved in that mode) and, like beta and the
+incidents, are part of every episode's identity (:mod:`.episode_log`): an evaluation in another
+mode into the same directory reuses none of its episodes.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ import multiprocessing
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +40,7 @@ from transrl_sumo.io import atomic_write_text, check_output_dir
 from transrl_sumo.policies import AssignmentContext
 from transrl_sumo.policies.rollout import run_episode
 from transrl_sumo.rl.learned import check_policy_spec, policy_from_spec, read_model_config
+from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
 from transrl_sumo.settings import (
     MAX_EPISODES,
@@ -46,7 +52,16 @@ from transrl_sumo.settings import (
     setting,
     validate,
 )
-from transrl_sumo.sumo.env import EnvConfig, RoutingEnv, incident_problem
+from transrl_sumo.sumo.env import (
+    EnvConfig,
+    RoutingEnv,
+    guidance_setting,
+    incident_problem,
+    incidents_setting,
+    own_settings_as_none,
+    simulated_scenario,
+    sumo_mode_setting,
+)
 
 log = logging.getLogger(__name__)
 #: Times the workers are restarted after one of them died (a killed SUMO, out of memory).
@@ -73,6 +88,7 @@ class EvaluationConfig:
         policies: policy specifications (see ``transrl-sumo simulate --policy``).
         episodes: episodes per policy; seeds ``seed .. seed + episodes - 1`` for all.
         beta: demand variation; incidents: scenario incidents applied in SUMO.
+        sumo_mode, guidance: SUMO's model and where ratios apply; None = the scenario's own.
         workers: parallel worker processes.
         context: settings of the assignment-based policies (mismatch, iterations).
     """
@@ -83,9 +99,9 @@ class EvaluationConfig:
     episodes: int = setting(100, help="episodes per policy", low=1, high=MAX_EPISODES)
     seed: int = seed_setting(1000, help="seed of the first episode")
     beta: float = beta_setting()
-    incidents: tuple[str, ...] = setting(
-        (), help="apply the scenario's incident NAME in SUMO (repeatable)",
-        check=distinct_names, metavar="NAME", repeat=True)
+    incidents: tuple[str, ...] = incidents_setting()
+    sumo_mode: str | None = sumo_mode_setting()
+    guidance: str | None = guidance_setting()
     workers: int = setting(2, help="parallel worker processes (one SUMO each)", low=1,
                            high=MAX_WORKERS)
     context: AssignmentContext = AssignmentContext()
@@ -93,6 +109,23 @@ class EvaluationConfig:
     def __post_init__(self) -> None:
         validate(self)
         check_seed_span(EvaluationConfig, self.seed, self.episodes)
+
+
+def evaluation_scenario(network: str | Path, config: EvaluationConfig) -> Scenario:
+    """The scenario as the evaluation simulates it (``sumo_mode`` and ``guidance`` applied).
+
+    Raises:
+        UsageError: en-route guidance that cannot watch a decision edge (one line).
+    """
+    return simulated_scenario(resolve_scenario(network), config.sumo_mode, config.guidance)
+
+
+def recorded_config(network: str | Path, config: EvaluationConfig) -> EvaluationConfig:
+    """``config`` with a mode equal to the scenario's own as None: ``--sumo-mode micro`` on a
+    micro scenario is the same evaluation as no flag (the same episode identities)."""
+    sumo_mode, guidance = own_settings_as_none(resolve_scenario(network), config.sumo_mode,
+                                               config.guidance)
+    return replace(config, sumo_mode=sumo_mode, guidance=guidance)
 
 
 def check_inputs(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
@@ -105,7 +138,7 @@ def check_inputs(network: str | Path, config: EvaluationConfig, out_dir: Path | 
     Raises:
         TransRLError: one line naming the field, file or specification.
     """
-    scenario = resolve_scenario(network)
+    scenario = evaluation_scenario(network, config)
     problem = incident_problem(scenario, config.incidents)
     if problem is not None:
         raise SettingError(EvaluationConfig, "incidents", problem)
@@ -129,7 +162,7 @@ def _init_worker(network: str, config: EvaluationConfig) -> None:
     import torch as th
 
     th.set_num_threads(1)  # tiny policy networks; the worker's time is SUMO's
-    scenario = resolve_scenario(network)
+    scenario = evaluation_scenario(network, config)
     _WORKER.env = RoutingEnv(scenario, EnvConfig(beta=config.beta, incidents=config.incidents))
     _WORKER.policies = {spec: policy_from_spec(spec, scenario, config.context)
                         for spec in config.policies}
@@ -162,7 +195,8 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
     check_inputs(network, config, out_dir)  # before any solve or simulation
     out_dir = Path(out_dir)
     directory = scenario_directory(network)
-    scenario = resolve_scenario(directory)
+    config = recorded_config(directory, config)
+    scenario = evaluation_scenario(directory, config)
     for spec in config.policies:  # fail early on bad specs; fill the solution cache
         policy_from_spec(spec, scenario, config.context)
     seeds = [config.seed + i for i in range(config.episodes)]
@@ -265,7 +299,9 @@ def write_results(scenario_name: str, episodes: pd.DataFrame, out_dir: Path,
     reference = "ue" if "ue" in set(episodes["policy"]) else str(episodes["policy"].iloc[0])
     summary = summarise_policies(episodes, reference=reference)
     title = (f"{scenario_name}: {config.episodes} episodes per policy, beta = {config.beta:g}"
-             + (f", incidents: {', '.join(config.incidents)}" if config.incidents else ""))
+             + (f", incidents: {', '.join(config.incidents)}" if config.incidents else "")
+             + (f", SUMO {config.sumo_mode}" if config.sumo_mode else "")
+             + (f", {config.guidance} guidance" if config.guidance else ""))
     write_summary(summary, out_dir, title)
     plot_ttt_distribution(episodes, out_dir / "ttt.png", title)
     plot_policy_evolution(mean_first_path_ratio(episodes), out_dir / "policy_evolution.png",

@@ -6,8 +6,10 @@ run. It is estimated once, before learning, from :data:`REFERENCE_EPISODES` epis
 no-control **UE** policy (dynamic user equilibrium in SUMO, the default
 :class:`~transrl_sumo.policies.AssignmentContext`: 30 MSA iterations) at the run's beta, on the
 dedicated seeds :data:`REFERENCE_SEED0` + i, disjoint from training seeds (0, 1, ... by
-default) and evaluation seeds (1000, ...). UE depends on neither the learner, nor the mismatch
-draw, nor the teacher: one Fbar per (scenario, beta).
+default) and evaluation seeds (1000, ...), with the run's incidents applied in SUMO (the UE
+ratios themselves are solved without them: incidents exist in the true system only). UE
+depends on neither the learner, nor the mismatch draw, nor the teacher: one Fbar per
+(scenario as simulated, beta, incidents).
 
 The estimate of ``E[F_k] = E[S_k] - E[I_k]`` (``S_k`` vehicles scheduled before end ``k``,
 ``I_k`` in the system there) takes ``E[S_k]`` from the mean demand (its vehicles scheduled
@@ -19,8 +21,8 @@ by about 13 x 48 / sqrt(8) = 220 vehicles (1.7 reward units). With this estimate
 episode's demand noise).
 
 Results live in the ``reward_baselines`` kind of :mod:`transrl_sumo.cache` (keyed by scenario
-content, beta, reference policy, its assignment settings, seeds, the solver and estimator
-versions); a damaged entry is recomputed with one warning.
+content and simulated mode, beta, incidents if any, reference policy, its assignment settings,
+seeds, the solver and estimator versions); a damaged entry is recomputed with one warning.
 """
 
 from __future__ import annotations
@@ -89,29 +91,35 @@ def reference_seeds(episodes: int = REFERENCE_EPISODES) -> tuple[int, ...]:
     return tuple(REFERENCE_SEED0 + i for i in range(episodes))
 
 
-def reward_reference(scenario: Scenario, beta: float) -> RewardReference:
-    """Fbar and N of ``scenario`` at demand variation ``beta`` (cached, see module docstring)."""
+def reward_reference(scenario: Scenario, beta: float,
+                     incidents: tuple[str, ...] = ()) -> RewardReference:
+    """Fbar and N of ``scenario`` at demand variation ``beta`` with ``incidents`` applied in
+    SUMO (cached, see module docstring)."""
     seeds = reference_seeds()
     context = AssignmentContext()
-    key = cache_key(REWARD_BASELINES, {
+    content = {
         "scenario": scenario_fingerprint(scenario), "beta": beta, "policy": REFERENCE_POLICY,
         "context": asdict(context), "seeds": list(seeds), "solver": SOLVER_VERSION,
-        "estimator": ESTIMATOR_VERSION})
+        "estimator": ESTIMATOR_VERSION}
+    if incidents:  # none adds nothing: the keys of runs without incidents stay what they were
+        content["incidents"] = list(incidents)
+    key = cache_key(REWARD_BASELINES, content)
     ends = len(interval_ends(scenario.timing))
     baseline = read_json(REWARD_BASELINES, key, lambda data: _decode(data, ends))
     if baseline is None:
-        baseline = estimate_baseline(scenario, beta, seeds, context)
+        baseline = estimate_baseline(scenario, beta, seeds, context, incidents)
         write_json(REWARD_BASELINES, key, list(baseline))
     return RewardReference(baseline=baseline, scale=reward_scale(scenario),
                            policy=REFERENCE_POLICY, seeds=seeds, beta=beta)
 
 
 def estimate_baseline(scenario: Scenario, beta: float, seeds: tuple[int, ...],
-                      context: AssignmentContext) -> tuple[float, ...]:
+                      context: AssignmentContext,
+                      incidents: tuple[str, ...] = ()) -> tuple[float, ...]:
     """Fbar_k = the mean demand's vehicles scheduled before end k - the mean vehicles in the
     system at end k over the reference policy's episodes (module docstring)."""
     policy = make_policy(REFERENCE_POLICY, scenario, context)
-    env = RoutingEnv(scenario, EnvConfig(beta=beta))
+    env = RoutingEnv(scenario, EnvConfig(beta=beta, incidents=incidents))
     try:
         in_system = [final_info(env, policy, seed)["in_system_per_interval_end"]
                      for seed in seeds]

@@ -10,18 +10,22 @@ import numpy as np
 
 from transrl_sumo.policies.base import RoutingPolicy
 from transrl_sumo.settings import MAX_EPISODES, check_seed_span, seed_setting, setting, validate
-from transrl_sumo.sumo.env import RoutingEnv
+from transrl_sumo.sumo.env import RoutingEnv, guidance_setting, sumo_mode_setting
 
 
 @dataclass(frozen=True)
 class SimulateConfig:
     """Episodes of one policy (``transrl-sumo simulate``; the environment is
-    :class:`~transrl_sumo.sumo.env.EnvConfig`)."""
+    :class:`~transrl_sumo.sumo.env.EnvConfig`). ``sumo_mode`` and ``guidance`` override the
+    scenario's own settings (None keeps them: :func:`~transrl_sumo.sumo.env.simulated_scenario`).
+    """
 
     policy: str = setting("shortest", help="the policy: shortest, constant:R1,R2,..., pre-dso, "
                           "dso, ue, ue-ctm, so-sumo or PATH/model.zip", metavar="P")
     episodes: int = setting(1, help="episodes to run", low=1, high=MAX_EPISODES)
     seed: int = seed_setting(0, help="seed of the first episode (then seed + 1, ...)")
+    sumo_mode: str | None = sumo_mode_setting()
+    guidance: str | None = guidance_setting()
 
     def __post_init__(self) -> None:
         validate(self)

@@ -2,8 +2,9 @@
 
 UE's TTT for a seed does not depend on any learner, and runs with the same seed see the same
 training seeds, so results are kept in the ``ue_episodes`` kind of :mod:`transrl_sumo.cache`,
-shared by all runs and processes (keyed by scenario content, beta, the UE solve and the solver
-version), and each seed is simulated once. Parallel runs merge their seeds into one entry under
+shared by all runs and processes (keyed by scenario content and simulated mode, beta, the
+incidents applied in SUMO if any, the UE solve and the solver version), and each seed is
+simulated once. Parallel runs merge their seeds into one entry under
 its lock; a damaged entry is recomputed (one warning line).
 """
 
@@ -26,18 +27,23 @@ UE_EPISODES = "ue_episodes"
 
 
 def ue_ttt_per_seed(scenario: Scenario, seeds: Iterable[int], beta: float,
-                    sumo_iterations: int) -> dict[int, float]:
-    """TTT (veh·s) of the SUMO-UE policy on each episode seed (simulating only unknown seeds)."""
+                    sumo_iterations: int, incidents: tuple[str, ...] = ()) -> dict[int, float]:
+    """TTT (veh·s) of the SUMO-UE policy on each episode seed (simulating only unknown seeds),
+    with ``incidents`` applied in SUMO (the UE ratios are solved without them)."""
     return cached_ttt_per_seed(
-        ue_cache_key(scenario, beta, sumo_iterations), seeds,
-        lambda missing: _simulate_ue(scenario, missing, beta, sumo_iterations))
+        ue_cache_key(scenario, beta, sumo_iterations, incidents), seeds,
+        lambda missing: _simulate_ue(scenario, missing, beta, sumo_iterations, incidents))
 
 
-def ue_cache_key(scenario: Scenario, beta: float, sumo_iterations: int) -> str:
-    """Cache key of the UE TTT entry of a scenario, demand variation and UE solve."""
-    return cache_key(UE_EPISODES, {"scenario": scenario_fingerprint(scenario), "beta": beta,
-                                   "sumo_iterations": sumo_iterations,
-                                   "solver": SOLVER_VERSION})
+def ue_cache_key(scenario: Scenario, beta: float, sumo_iterations: int,
+                 incidents: tuple[str, ...] = ()) -> str:
+    """Cache key of the UE TTT entry of a scenario, demand variation, UE solve and incidents
+    (none adds nothing: the keys without incidents stay what they were)."""
+    content = {"scenario": scenario_fingerprint(scenario), "beta": beta,
+               "sumo_iterations": sumo_iterations, "solver": SOLVER_VERSION}
+    if incidents:
+        content["incidents"] = list(incidents)
+    return cache_key(UE_EPISODES, content)
 
 
 def cached_ttt_per_seed(key: str, seeds: Iterable[int],
@@ -58,10 +64,10 @@ def cached_ttt_per_seed(key: str, seeds: Iterable[int],
     return {s: known[s] for s in seeds}
 
 
-def _simulate_ue(scenario: Scenario, seeds: list[int], beta: float,
-                 sumo_iterations: int) -> dict[int, float]:
+def _simulate_ue(scenario: Scenario, seeds: list[int], beta: float, sumo_iterations: int,
+                 incidents: tuple[str, ...] = ()) -> dict[int, float]:
     ue = make_policy("ue", scenario, AssignmentContext(sumo_iterations=sumo_iterations))
-    env = RoutingEnv(scenario, EnvConfig(beta=beta))
+    env = RoutingEnv(scenario, EnvConfig(beta=beta, incidents=incidents))
     try:
         return {seed: run_episode(env, ue, seed).ttt for seed in seeds}
     finally:

@@ -5,7 +5,9 @@
 * ``config.json`` — the run record: network, scenario, label, the TrainConfig and the
   algorithm's hyperparameters. ``resume=True`` refuses, in one line and before anything is
   written, a configuration that differs from it in anything but the episode target and the
-  bookkeeping settings (:data:`RESUMABLE_CHANGES`);
+  bookkeeping settings (:data:`RESUMABLE_CHANGES`): another ``--incident``, ``--sumo-mode`` or
+  ``--guidance`` too. A record written before a setting existed means that setting's default
+  (:data:`RECORD_DEFAULTS`), so older runs still resume and stay finished;
 * ``teacher.json`` — a report of the teacher (imitation error; it lives in TransRL's model)
   and of the warm start, and ``initial_model.zip``, the warm-started model before its first
   RL update (:mod:`transrl_sumo.rl.warm_start`);
@@ -25,6 +27,13 @@
 (:mod:`transrl_sumo.policies.reward_reference`) and given to every worker in its EnvConfig, so
 all workers and all transitions share one reward definition; a continued run keeps its
 checkpoint's.
+
+**The simulated system.** ``sumo_mode`` and ``guidance`` override the scenario's own
+``[simulation]`` / ``[guidance]`` modes (None, the default, keeps them), ``incidents`` names the
+scenario's incidents applied in SUMO (the paper trains one model per incident scenario). All
+SUMO episodes of the run see this system: the workers, the teacher's imitation and rollouts,
+the reward's reference rollouts and the UE comparison (:func:`run_scenario`); the model-based
+teacher does not know the incidents (they exist in the true system only).
 
 **Rounds.** Every episode has exactly ``scenario.timing.intervals`` steps, so SB3's lockstep
 workers all finish their episodes at the same step. A *round* is ``n_envs`` episodes (one per
@@ -72,7 +81,7 @@ import threading
 import time
 import zipfile
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -128,6 +137,15 @@ from transrl_sumo.settings import (
     seed_setting,
     setting,
     validate,
+)
+from transrl_sumo.sumo.env import (
+    EnvConfig,
+    guidance_setting,
+    incident_problem,
+    incidents_setting,
+    own_settings_as_none,
+    simulated_scenario,
+    sumo_mode_setting,
 )
 
 log = logging.getLogger(__name__)
@@ -201,6 +219,11 @@ class TrainConfig:
         torch_threads: intra-op threads of the learner. 1 by default: with (64, 64) networks
             more threads only contend with the SUMO workers (measured: 48 ms per SAC update
             step with the default threads vs 10 ms with one, on 2 busy cores).
+        fallback_distance: the safety fallback's trust region (TransRL), action units.
+        incidents: the scenario's incidents applied in SUMO during the whole run.
+        sumo_mode, guidance: SUMO's model (``micro`` / ``meso``) and where ratios apply
+            (``departure`` / ``en-route``); None = the scenario's own (module docstring). A
+            run records a value equal to the scenario's own as None (:func:`run_scenario`).
     """
 
     algo: str = setting("transrl", help="learner", choices=tuple(ALGORITHMS))
@@ -239,6 +262,9 @@ class TrainConfig:
         None, help="safety fallback (TransRL): execute the teacher's action when the learner's "
         "is farther from it than this (max-norm, action units; rl/fallback.py)", low=0.0,
         high=1.0, metavar="D")
+    incidents: tuple[str, ...] = incidents_setting()
+    sumo_mode: str | None = sumo_mode_setting()
+    guidance: str | None = guidance_setting()
 
     def __post_init__(self) -> None:
         validate(self)
@@ -405,13 +431,20 @@ def _flatten(record: dict, prefix: str = "") -> dict[str, Any]:
 UNUSED_SECTIONS = {"ppo": ("algorithm.off_policy.", "algorithm.alpha"),
                    "sac": ("algorithm.ppo.",), "transrl": ("algorithm.ppo.",)}
 
+#: What a record written before a setting existed means by its absence (as it reads back from
+#: JSON): the setting's default, today's behaviour then. A setting whose default is None needs
+#: no entry (absent reads as None).
+RECORD_DEFAULTS: dict[str, Any] = {"train.incidents": [], "train.sumo_mode": None,
+                                   "train.guidance": None}
+
 
 def record_differences(saved: dict, record: dict, allowed: frozenset[str]) -> list[str]:
     """``"field: X there, Y here"`` for every difference outside ``train.<allowed>`` (the
     derived ``label`` and ``reward`` left out: the reward follows from scenario and beta, and a
     continued run keeps its checkpoint's; the hyperparameters of the other learners left out:
-    :data:`UNUSED_SECTIONS`)."""
-    old, new = _flatten(saved), _flatten(record)
+    :data:`UNUSED_SECTIONS`; a key missing from either record reads as its
+    :data:`RECORD_DEFAULTS` entry)."""
+    old, new = {**RECORD_DEFAULTS, **_flatten(saved)}, {**RECORD_DEFAULTS, **_flatten(record)}
     skip = {f"train.{name}" for name in allowed} | {"label"}
     unused = UNUSED_SECTIONS.get(str(new.get("train.algo")), ())
     return [f"{key}: {old.get(key)!r} there, {new.get(key)!r} here"
@@ -464,9 +497,34 @@ def finished_table(out_dir: Path, record: dict) -> pd.DataFrame | None:
 def is_finished(out_dir: Path | str, network: str | Path, config: TrainConfig) -> bool:
     """Whether ``out_dir`` holds a run finished with exactly this configuration."""
     scenario_dir = scenario_directory(network)
-    choice = _choice(config)
-    record = run_record(scenario_dir, resolve_scenario(scenario_dir).name, config, choice)
+    scenario, config = run_scenario(scenario_dir, config)
+    record = run_record(scenario_dir, scenario.name, config, _choice(config))
     return finished_table(Path(out_dir), record) is not None
+
+
+def run_scenario(scenario_dir: Path, config: TrainConfig) -> tuple[Scenario, TrainConfig]:
+    """The scenario as the run simulates it (``config.sumo_mode`` and ``guidance`` applied) and
+    the configuration as the run records it: a mode equal to the scenario's own is recorded as
+    None, so ``--sumo-mode micro`` on a micro scenario is the same run as no flag.
+
+    Raises:
+        SettingError: (field ``incidents``) an incident the scenario lacks, or one SUMO's meso
+            model cannot apply.
+        UsageError: en-route guidance that cannot watch a decision edge.
+    """
+    own = resolve_scenario(scenario_dir)
+    sumo_mode, guidance = own_settings_as_none(own, config.sumo_mode, config.guidance)
+    config = replace(config, sumo_mode=sumo_mode, guidance=guidance)
+    scenario = simulated_scenario(own, config.sumo_mode, config.guidance)
+    problem = incident_problem(scenario, config.incidents)
+    if problem is not None:
+        raise SettingError(TrainConfig, "incidents", problem)
+    return scenario, config
+
+
+def run_env_config(reward: RewardReference, config: TrainConfig) -> EnvConfig:
+    """The EnvConfig of every SUMO episode the run learns from: its reward, beta, incidents."""
+    return reward.env_config(beta=config.beta, incidents=config.incidents)
 
 
 def _choice(config: TrainConfig) -> AlgorithmChoice:
@@ -502,7 +560,7 @@ def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
     th.set_num_threads(config.torch_threads)
     out_dir = Path(out_dir)
     scenario_dir = scenario_directory(network)
-    scenario = resolve_scenario(scenario_dir)
+    scenario, config = run_scenario(scenario_dir, config)  # before --out: refused, no folder
     choice = _choice(config)
     record = run_record(scenario_dir, scenario.name, config, choice)
     store = CheckpointStore(out_dir / "checkpoints")
@@ -526,13 +584,13 @@ def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
             record["reward"] = reward.as_record()
             atomic_write_text(out_dir / CONFIG, json.dumps(record, indent=2))
             if checkpoint is None or checkpoint.episodes < target:
-                teacher = (prepare_teacher(scenario_dir, config,  # rl/warm_start.py
-                                           reward.env_config(beta=config.beta))
+                teacher = (prepare_teacher(scenario, config,  # rl/warm_start.py
+                                           run_env_config(reward, config))
                            if needs_teacher(config) and checkpoint is None else None)
-                run = _Run(scenario_dir, config, choice, out_dir, store, target,
+                run = _Run(scenario, config, choice, out_dir, store, target,
                            scenario.timing.intervals, progress, interrupts, reward=reward)
                 checkpoint = run.learn(checkpoint, teacher)
-            return _finish(scenario_dir, config, out_dir, checkpoint, record)
+            return _finish(scenario, config, out_dir, checkpoint, record)
     except BaseException:
         if not store.exists() and not (out_dir / "model.zip").exists():
             _remove_run_files(out_dir, store)  # nothing to resume: leave no stray config.json
@@ -561,7 +619,7 @@ def _resumable_checkpoint(store: CheckpointStore, target: int,
 class _Run:
     """The learning part of :func:`train`: workers, model, checkpoints, recovery."""
 
-    scenario_dir: Path
+    scenario: Scenario  # as simulated (run_scenario)
     config: TrainConfig
     choice: AlgorithmChoice
     out_dir: Path
@@ -601,8 +659,7 @@ class _Run:
         first_round = checkpoint.episodes // config.n_envs if checkpoint else 0
         vec = None
         try:
-            vec = make_vec_env(self.scenario_dir, config.n_envs,
-                               self.reward.env_config(beta=config.beta),
+            vec = make_vec_env(self.scenario, config.n_envs, run_env_config(self.reward, config),
                                seed=config.seed, first_round=first_round)
             if checkpoint is None:
                 model = make_model(self.choice, vec, self.steps_per_episode, config.seed,
@@ -678,7 +735,8 @@ def _restore(checkpoint: Checkpoint, vec: Any, algo: str) -> tuple[Any, list[dic
 def run_reward(scenario: Scenario, config: TrainConfig,
                checkpoint: Checkpoint | None) -> RewardReference:
     """The run's reward (Fbar and N): estimated from reference rollouts before learning
-    (:func:`~transrl_sumo.policies.reward_reference.reward_reference`, cached), or the
+    (:func:`~transrl_sumo.policies.reward_reference.reward_reference`, cached; on ``scenario``
+    as simulated, with the run's incidents), or the
     checkpoint's when a run continues (it keeps the reward it was trained with).
 
     Raises:
@@ -686,7 +744,7 @@ def run_reward(scenario: Scenario, config: TrainConfig,
             before the stationary baseline existed).
     """
     if checkpoint is None:
-        return reward_reference(scenario, config.beta)
+        return reward_reference(scenario, config.beta, config.incidents)
     try:
         return RewardReference.from_record(checkpoint.reward())
     except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -704,7 +762,7 @@ def check_worker_rewards(definitions: list[dict], reward: RewardReference) -> No
                                "run")
 
 
-def _finish(scenario_dir: Path, config: TrainConfig, out_dir: Path, checkpoint: Checkpoint,
+def _finish(scenario: Scenario, config: TrainConfig, out_dir: Path, checkpoint: Checkpoint,
             record: dict) -> pd.DataFrame:
     """The run's outputs from its final checkpoint; ``finished.json`` last."""
     with atomic_path(out_dir / "model.zip", suffix=".zip") as tmp:
@@ -712,9 +770,9 @@ def _finish(scenario_dir: Path, config: TrainConfig, out_dir: Path, checkpoint: 
     atomic_write_text(out_dir / "reward_baseline.json", json.dumps(checkpoint.reward()))
     episodes = pd.DataFrame(checkpoint.rows())
     if config.ue_check and len(episodes):
-        episodes = add_ue_comparison(scenario_dir, episodes, config)
+        episodes = add_ue_comparison(scenario, episodes, config)
     write_episodes(out_dir, episodes.to_dict("records"))
-    steps = resolve_scenario(scenario_dir).timing.intervals
+    steps = scenario.timing.intervals
     atomic_write_text(out_dir / FINISHED, json.dumps({
         "episodes": len(episodes), "timesteps": checkpoint.timesteps,
         "checkpoint": checkpoint.directory.name,
@@ -732,11 +790,12 @@ def close_quietly(vec: Any) -> None:
             process.kill()
 
 
-def add_ue_comparison(scenario_dir: Path, episodes: pd.DataFrame,
+def add_ue_comparison(scenario: Scenario, episodes: pd.DataFrame,
                       config: TrainConfig) -> pd.DataFrame:
-    """Add ``ue_ttt`` and ``worse_than_ue``: UE run on every training seed (cached, shared)."""
-    scenario = resolve_scenario(scenario_dir)
-    ue = ue_ttt_per_seed(scenario, episodes["seed"], config.beta, config.sumo_iterations)
+    """Add ``ue_ttt`` and ``worse_than_ue``: UE run on every training seed (cached, shared), on
+    ``scenario`` as simulated and with the run's incidents."""
+    ue = ue_ttt_per_seed(scenario, episodes["seed"], config.beta, config.sumo_iterations,
+                         config.incidents)
     episodes = episodes.copy()
     episodes["ue_ttt"] = [ue[int(seed)] for seed in episodes["seed"]]
     episodes["worse_than_ue"] = episodes["ttt"] > episodes["ue_ttt"]

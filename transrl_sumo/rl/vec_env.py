@@ -19,6 +19,7 @@ from typing import Any
 import gymnasium as gym
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
+from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
 
 #: Imported once by the forkserver, so a new worker starts in ~0.1 s instead of importing
@@ -51,25 +52,29 @@ class SeedSchedule(gym.Wrapper):
         return self.env.reset(seed=episode_seed, options=options)
 
 
-def _worker_env(scenario_dir: str, config: EnvConfig, seed: int, index: int, n_envs: int,
-                first_round: int, subprocess: bool) -> gym.Env:
+def _worker_env(scenario: Scenario | str, config: EnvConfig, seed: int, index: int,
+                n_envs: int, first_round: int, subprocess: bool) -> gym.Env:
     """Build one worker's env (runs inside the worker process when ``subprocess``)."""
     if subprocess:
         # Ctrl-C reaches the whole process group: the parent decides when to stop (it writes a
         # checkpoint first), so the SUMO workers must outlive the SIGINT.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return SeedSchedule(RoutingEnv(scenario_dir, config), seed, index, n_envs, first_round)
+    return SeedSchedule(RoutingEnv(scenario, config), seed, index, n_envs, first_round)
 
 
-def make_vec_env(scenario_dir: Path | str, n_envs: int, config: EnvConfig, seed: int,
+def make_vec_env(scenario: Scenario | Path | str, n_envs: int, config: EnvConfig, seed: int,
                  first_round: int = 0) -> VecEnv:
     """``n_envs`` workers (subprocesses with ``forkserver`` when n_envs > 1, ignoring SIGINT).
+
+    ``scenario``: a scenario as simulated (e.g. with a ``--sumo-mode`` override; it is pickled
+    to the workers), or a scenario directory or bundled name (loaded in each worker).
 
     Worker ``i``'s episodes have seeds ``seed + j * n_envs + i`` for j = ``first_round``,
     ``first_round + 1``, ... (:class:`SeedSchedule`).
     """
     subprocess = n_envs > 1
-    factories = [functools.partial(_worker_env, str(scenario_dir), config, seed, i, n_envs,
+    source = scenario if isinstance(scenario, Scenario) else str(scenario)
+    factories = [functools.partial(_worker_env, source, config, seed, i, n_envs,
                                    first_round, subprocess) for i in range(n_envs)]
     if not subprocess:
         return DummyVecEnv(factories)

@@ -217,11 +217,13 @@ def teacher_model_policy(scenario: Scenario, config: TrainConfig) -> RoutingPoli
     return make_policy(config.teacher_policy, scenario, context)
 
 
-def prepare_teacher(scenario_dir: Path | str, config: TrainConfig,
+def prepare_teacher(scenario: Scenario | Path | str, config: TrainConfig,
                     env_config: EnvConfig) -> PreparedTeacher:
     """Imitate the model policy in SUMO (in this process) and, for an off-policy warm start,
-    run the teacher rollouts with the run's reward (``env_config``)."""
-    scenario = resolve_scenario(scenario_dir)
+    run the teacher rollouts with the run's reward and incidents (``env_config``).
+    ``scenario``: as the run simulates it, or a scenario directory or bundled name."""
+    if not isinstance(scenario, Scenario):
+        scenario = resolve_scenario(scenario)
     policy = teacher_model_policy(scenario, config)
     imitation_config = _imitation_config(config)
     env = RoutingEnv(scenario, env_config)

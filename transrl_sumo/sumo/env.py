@@ -40,7 +40,7 @@ import numpy as np
 from transrl_sumo.actions import ActionMap
 from transrl_sumo.demand import DemandRealisation, beta_setting, realise_demand
 from transrl_sumo.errors import UsageError
-from transrl_sumo.scenario.model import Scenario
+from transrl_sumo.scenario.model import GUIDANCE_MODES, SIMULATION_MODES, Scenario
 from transrl_sumo.scenario.registry import resolve_scenario
 from transrl_sumo.settings import SettingError, distinct_names, setting, validate
 from transrl_sumo.sumo.options import SumoOptions
@@ -56,6 +56,50 @@ from transrl_sumo.sumo.session import SumoSession
 #: Flow normalisation, veh/h per lane (about a lane's capacity in SUMO's default car model).
 FLOW_SCALE_PER_LANE = 1800.0
 OBSERVATION_HIGH = 2.0
+
+
+def incidents_setting() -> Any:
+    """The ``incidents`` field of a configuration: names of the scenario's incidents to apply
+    in SUMO (``--incident NAME``, repeatable; none by default)."""
+    return setting((), help="apply the scenario's incident NAME in SUMO (repeatable)",
+                   check=distinct_names, metavar="NAME", repeat=True)
+
+
+def sumo_mode_setting() -> Any:
+    """The ``sumo_mode`` field of a configuration (``--sumo-mode``): SUMO's model, ``"micro"``
+    or ``"meso"``; None (default) = the scenario's ``[simulation] mode``
+    (:meth:`~transrl_sumo.scenario.model.Scenario.with_mode`)."""
+    return setting(None, help="SUMO's model, microscopic or mesoscopic (default: the "
+                   "scenario's [simulation] mode, micro if it has none)",
+                   choices=SIMULATION_MODES, optional=True)
+
+
+def guidance_setting() -> Any:
+    """The ``guidance`` field of a configuration (``--guidance``): ``"departure"`` or
+    ``"en-route"``; None (default) = the scenario's ``[guidance] mode``
+    (:meth:`~transrl_sumo.scenario.model.Scenario.with_guidance`)."""
+    return setting(None, help="where path ratios apply: at departure, or en route at each "
+                   "controlled OD's decision edge (default: the scenario's [guidance] mode, "
+                   "departure if it has none)", choices=GUIDANCE_MODES, optional=True)
+
+
+def simulated_scenario(scenario: Scenario, sumo_mode: str | None,
+                       guidance: str | None) -> Scenario:
+    """``scenario`` as SUMO simulates it with these overrides (None keeps its own setting).
+
+    Raises:
+        UsageError: (one line) when en-route guidance cannot watch a decision edge.
+    """
+    return scenario.with_mode(sumo_mode).with_guidance(guidance)
+
+
+def own_settings_as_none(scenario: Scenario, sumo_mode: str | None,
+                         guidance: str | None) -> tuple[str | None, str | None]:
+    """``(sumo_mode, guidance)`` with a value equal to ``scenario``'s own setting replaced by
+    None: what a run records (None = the scenario's own, as before these overrides existed),
+    so that giving a scenario's own mode is the same run as giving none."""
+    return (None if sumo_mode == scenario.simulation.mode else sumo_mode,
+            None if guidance == scenario.guidance.mode else guidance)
 
 
 @dataclass(frozen=True)
@@ -79,9 +123,7 @@ class EnvConfig:
     reward_baseline: tuple[float, ...] | None = setting(
         None, help="Fbar: vehicles finished by each interval end (horizon and clearance)",
         check=baseline_problem)
-    incidents: tuple[str, ...] = setting(
-        (), help="apply the scenario's incident NAME in SUMO (repeatable)",
-        check=distinct_names, metavar="NAME", repeat=True)
+    incidents: tuple[str, ...] = incidents_setting()
     sumo: SumoOptions = SumoOptions()
 
     def __post_init__(self) -> None:
