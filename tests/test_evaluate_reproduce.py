@@ -163,7 +163,8 @@ def report_text(out: Path) -> str:
 def test_reproduce_rerun_skips_finished_runs_and_episodes(tmp_path: Path, monkeypatch) -> None:
     """Two training seeds and two mismatch draws on the tiny network: the TransRL runs of a
     draw get its CTM; SAC, PPO and UE are shared by the draws; tables per draw and pooled;
-    an interrupted study re-runs only what is missing and gives the same tables."""
+    model selection on 2 validation seeds adds the ``selected`` rows; an interrupted study
+    re-runs only what is missing (no validation episode again) and gives the same tables."""
     from transrl_sumo import reproduce as study
     from transrl_sumo.rl.teacher import TeacherConfig
     from transrl_sumo.rl.warm_start import WarmStartConfig
@@ -174,7 +175,7 @@ def test_reproduce_rerun_skips_finished_runs_and_episodes(tmp_path: Path, monkey
         "tiny", {network: 2}, {network: 2}, (study.DEFAULT_SIGMA,), {network: (0.1,)}, 10, 2,
         TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=100),
         WarmStartConfig(teacher_rollouts=1, bc_iterations=20, critic_steps=10), n_envs=1,
-        train_seeds=(0, 1), mismatch_seeds=(0, 1)))
+        train_seeds=(0, 1), mismatch_seeds=(0, 1), validation_episodes={network: 2}))
     reproduce(network, "tiny", tmp_path, workers=1)
     beta_dir = tmp_path / "beta-0.1"
     fallback = f"transrl(sigma=0.01,fallback={study.FALLBACK_DISTANCE:g})"
@@ -221,6 +222,17 @@ def test_reproduce_rerun_skips_finished_runs_and_episodes(tmp_path: Path, monkey
     assert pooled["units"].item() == 4  # 2 training seeds x 2 draws
     assert pooled["diff_vs_pre-dso_veh_h"].item() == pytest.approx(sum(diffs) / 2 / 3600)
     assert set(summary["draw"]) == {"0", "1", "pooled"}
+    choices = check_selections(beta_dir, drawn)
+    check_selected_rows(tmp_path, choices)
+    selected = summary[(summary["draw"] == "pooled")
+                       & (summary["policy"] == "transrl(sigma=0.01,selected)")]
+    assert selected["units"].item() == 4
+    assert "Model selection on validation seeds" in report_text(tmp_path)
+    records = {key: (beta_dir / f"draw-{key[0]}" / drawn[key[1]] / "selection.json")
+               for key in choices}
+    stamps = {key: path.stat().st_mtime_ns for key, path in records.items()}
+    validation = {key: (path.parent / "validation" / "episode_log.jsonl").read_text()
+                  for key, path in records.items()}
 
     # interrupted: ppo #1 had not written its finished marker, draw 1's evaluation 3 rows
     (beta_dir / "ppo" / "seed-1" / "finished.json").unlink()
@@ -236,6 +248,68 @@ def test_reproduce_rerun_skips_finished_runs_and_episodes(tmp_path: Path, monkey
     assert len(again) == len(lines["draw-1/evaluation"])  # only the missing episodes re-run
     pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "summary.csv", dtype={"draw": str}),
                                   summary, check_exact=True)
+    for key, path in records.items():  # the selections reused: no validation episode again
+        assert path.stat().st_mtime_ns == stamps[key]
+        assert (path.parent / "validation" / "episode_log.jsonl").read_text() == validation[key]
+
+    # the study follows the record: flipped by hand, the other model's rows become the
+    # selected ones (draw 0, seed 0), still without a validation episode
+    record = json.loads(records[(0, 0)].read_text())
+    other = record["trained"] if record["kept"] == record["before_rl"] else record["before_rl"]
+    records[(0, 0)].write_text(json.dumps({**record, "kept": other}))
+    reproduce(network, "tiny", tmp_path, workers=1)
+    check_selected_rows(tmp_path, {**choices, (0, 0): other})
+    for key, path in records.items():
+        assert (path.parent / "validation" / "episode_log.jsonl").read_text() == validation[key]
+    assert logs["draw-0/evaluation"].read_text().splitlines() == lines["draw-0/evaluation"]
+
+
+def check_selections(beta_dir: Path, drawn: list[str]) -> dict[tuple[int, int], str]:
+    """Every default-sigma TransRL run (draw, training seed) has its selection record: both
+    models on validation seeds 998-999 (below the evaluation seeds, disjoint from the
+    training seeds 0-1), the one with the lower mean validation TTT kept; none for the
+    fallback run or SAC. Returns the kept model per (draw, seed)."""
+    choices = {}
+    for draw in (0, 1):
+        for seed in (0, 1):
+            run_dir = beta_dir / f"draw-{draw}" / drawn[seed]
+            record = json.loads((run_dir / "selection.json").read_text())
+            trained, before = str(run_dir / "model.zip"), str(run_dir / "initial_model.zip")
+            assert (record["trained"], record["before_rl"]) == (trained, before)
+            assert record["seeds"] == [998, 999]
+            ttt = pd.read_csv(run_dir / "validation" / "episodes.csv").pivot(
+                index="seed", columns="spec", values="ttt")
+            assert record["trained_ttt"] == list(ttt[trained])
+            assert record["before_rl_ttt"] == list(ttt[before])
+            lower = trained if ttt[trained].mean() < ttt[before].mean() else before
+            assert record["kept"] == lower
+            choices[(draw, seed)] = lower
+    assert not (beta_dir / "draw-0" / drawn[2] / "selection.json").exists()
+    assert not (beta_dir / "sac" / "seed-0" / "selection.json").exists()
+    return choices
+
+
+def check_selected_rows(out: Path, choices: dict[tuple[int, int], str]) -> None:
+    """The ``selected`` family's evaluation rows are those of the kept model: the trained
+    model's rows of the study, or the model before RL evaluated on the same evaluation seeds
+    beside the draw's evaluation."""
+    episodes = pd.read_csv(out / "episodes.csv")
+
+    def ttt(family: str, draw: int, seed: int) -> pd.Series:
+        rows = episodes[(episodes["family"] == family) & (episodes["mismatch_seed"] == draw)
+                        & (episodes["train_seed"] == seed)]
+        return rows.set_index("seed")["ttt"].rename(None)
+
+    for (draw, seed), kept in choices.items():
+        selected = ttt("transrl(sigma=0.01,selected)", draw, seed)
+        assert list(selected.index) == [1000, 1001]
+        if Path(kept).name == "model.zip":
+            source = ttt("transrl(sigma=0.01)", draw, seed)
+        else:
+            extra = pd.read_csv(out / "beta-0.1" / f"draw-{draw}" / "evaluation-selected"
+                                / "episodes.csv")
+            source = extra[extra["spec"] == kept].set_index("seed")["ttt"].rename(None)
+        pd.testing.assert_series_equal(selected, source, check_exact=True)
 
 
 def test_small_budget_meets_the_half_width_rule_and_the_wall_time_targets() -> None:
@@ -253,6 +327,10 @@ def test_small_budget_meets_the_half_width_rule_and_the_wall_time_targets() -> N
     # + 2 x PPO = 14 policies x 300; beta 0.05 and 0.2: 13 policies (1 sweep) x 60 and x 100;
     # 2 workers
     assert load["evaluation"] == (14 * 300 + 13 * 60 + 13 * 100) / 2
+    # model selection: 2 default-sigma TransRL runs x 2 models x 20 validation seeds per beta,
+    # and at most seed 500's model before RL on the evaluation seeds (seed 0's is evaluated)
+    assert load["validation"] == 3 * 2 * 2 * 20 / 2
+    assert load["selected_evaluation"] == (60 + 300 + 100) / 2
     assert load["runs"] == 9 + 8 + 8  # beta 0.1: 2 + 2 sweep + fallback + 4; else 2 + 1 + 1 + 4
     assert estimated_hours(small, "two-route", 1.35) <= 2.0
     corridor = sumo_workload(small, "corridor")

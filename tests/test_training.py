@@ -131,6 +131,23 @@ def test_train_writes_model_teacher_episodes_and_ue_check(transrl_reference: Pat
     assert (state["episodes"], state["timesteps"]) == (4, 16)  # 4 steps per tiny episode
 
 
+def test_select_run_keeps_the_model_with_the_lower_validation_ttt(
+        tmp_path: Path, transrl_reference: Path) -> None:
+    """``train --select-on-validation``'s step on a finished warm-started run (a copy): its
+    model.zip and initial_model.zip on the validation seeds below the evaluation seeds."""
+    from transrl_sumo.evaluation.selection import SELECTION_FILE, select_run
+
+    for name in ("model.zip", "initial_model.zip", "config.json"):
+        shutil.copy(transrl_reference / name, tmp_path / name)
+    selection = select_run(str(TINY), _config(), tmp_path, 2, workers=1)
+    assert selection.seeds == (998, 999)
+    assert (selection.trained, selection.before_rl) == (
+        str(tmp_path / "model.zip"), str(tmp_path / "initial_model.zip"))
+    lower = sum(selection.trained_ttt) < sum(selection.before_rl_ttt)
+    assert selection.kept == (selection.trained if lower else selection.before_rl)
+    assert json.loads((tmp_path / SELECTION_FILE).read_text())["kept"] == selection.kept
+
+
 def test_checkpoints_fall_on_round_boundaries() -> None:
     def written(boundaries: range, every: int) -> list[int]:
         saved, out = 0, []

@@ -246,6 +246,11 @@ def options_train(parser: argparse.ArgumentParser) -> list[Option]:
         flags={"checkpoint_episodes": "--checkpoint-every", "sumo_iterations": "--ue-iterations"},
         required=["algo", "episodes"])
     parser.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    parser.add_argument("--select-on-validation", type=int, metavar="N",
+                        help="beyond the paper: afterwards roll out model.zip and the model "
+                             "before RL (initial_model.zip) on the N validation seeds below "
+                             "1000 and record the one with the lower mean TTT in "
+                             "DIR/selection.json (warm-started runs only)")
     parser.add_argument("--out", required=True, metavar="DIR", help="directory of the run")
     return options
 
@@ -253,9 +258,13 @@ def options_train(parser: argparse.ArgumentParser) -> list[Option]:
 def cmd_train(args: argparse.Namespace) -> None:
     from pathlib import Path
 
+    from transrl_sumo.evaluation.selection import check_run_selection, select_run
     from transrl_sumo.rl.training import TrainConfig, train
 
     train_config = config(args, TrainConfig)  # train checks --out after loading the scenario
+    validation = args.select_on_validation
+    if validation is not None:  # refused before any training
+        check_run_selection(train_config, validation, "--select-on-validation")
     update, close = _counter(train_config.episodes, f"train {train_config.label}", "ep")
     try:
         episodes = train(args.network, train_config, args.out, resume=args.resume,
@@ -269,6 +278,9 @@ def cmd_train(args: argparse.Namespace) -> None:
         summary["share_worse_than_ue"] = float(episodes["worse_than_ue"].mean())
     finished = json.loads((Path(args.out) / "finished.json").read_text())
     summary["sumo_episodes"] = finished.get("sumo_episodes")  # warm-up, teacher rollouts too
+    if validation is not None:
+        summary["selection"] = select_run(args.network, train_config, args.out,
+                                          validation).brief()
     print(json.dumps(summary))
 
 

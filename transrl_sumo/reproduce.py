@@ -33,6 +33,14 @@ references: ``dso`` (SO on the CTM with the episode's realised demand: an oracle
 :data:`DP_LABEL`). On two-route the default-sigma TransRL is also evaluated before any RL
 update (its warm-started ``initial_model.zip``, first training seed; family ``... before RL``).
 
+**Model selection on validation seeds** (beyond the paper; :attr:`Budget.validation_episodes`,
+two-route): every default-sigma TransRL run rolls out its trained and its before-RL model on the
+N validation seeds below the evaluation seeds, keeps the trained one only if its mean TTT is
+strictly lower (:mod:`transrl_sumo.evaluation.selection`; record ``selection.json`` in the run
+directory, reused on a re-run), and the family ``transrl(sigma=...,selected)`` takes the
+evaluation rows of the kept model (:func:`selected_episodes`; nothing is retrained). A budget
+whose validation seeds meet any training seed is refused before any work.
+
 **Outputs** in ``out_dir``: ``report.md``; ``summary.csv/md`` (per family), ``summary_seeds.csv``
 (per training seed), ``episodes.csv`` (with draws, the rows of the shared policies once per
 draw), ``training.csv``; ``ttt.png``, ``paired_differences.png``,
@@ -54,7 +62,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -78,14 +86,21 @@ from transrl_sumo.evaluation.plots import (
     plot_training_curves,
     plot_ttt_distribution,
 )
+from transrl_sumo.evaluation.selection import (
+    VALIDATION_SEED_END,
+    Selection,
+    check_validation_seeds,
+    run_training_seeds,
+    select_model,
+    validation_seeds,
+)
 from transrl_sumo.evaluation.tables import summary_markdown, write_summary
 from transrl_sumo.io import atomic_write_text, check_output_dir
 from transrl_sumo.policies import AssignmentContext
 from transrl_sumo.policies.reward_reference import REFERENCE_EPISODES
 from transrl_sumo.policies.ue_reference import cached_ttt_per_seed, ue_cache_key
-from transrl_sumo.rl.baselines import AlgorithmChoice
 from transrl_sumo.rl.teacher import TeacherConfig
-from transrl_sumo.rl.training import TrainConfig, is_finished, planned_episodes, train
+from transrl_sumo.rl.training import TrainConfig, is_finished, train
 from transrl_sumo.rl.warm_start import (
     INITIAL_MODEL,
     WarmStartConfig,
@@ -117,6 +132,12 @@ HALF_WIDTH_AT = ("two-route", 0.10)
 BEFORE_RL_NETWORKS = frozenset({"two-route"})
 #: Family-name suffix of that model.
 BEFORE_RL = " before RL"
+#: Label option of the default-sigma TransRL after model selection on validation seeds
+#: (:attr:`Budget.validation_episodes`): ``transrl(sigma=0.01,selected)``.
+SELECTED = "selected"
+#: Evaluation directory (beside ``evaluation``) of the models before RL that model selection
+#: kept but the study did not evaluate (those of the other training seeds).
+SELECTED_EVALUATION = "evaluation-selected"
 #: TransRL's default sigma (the fallback run and one-sigma budgets use it).
 DEFAULT_SIGMA = TrainConfig.sigma
 #: Trust region of the study's safety-fallback run: max-norm distance to the teacher's action,
@@ -170,6 +191,14 @@ class Budget:
         mismatch_seeds: the CTM mismatch draws of a network with a mismatch (corridor).
         fallback_distance: also train TransRL at the default sigma with the safety fallback
             at this distance (first training seed), in every comparison; None: no such run.
+        validation_episodes: per network, N of the model selection on validation seeds (an
+            option beyond the paper, :mod:`transrl_sumo.evaluation.selection`): every
+            default-sigma TransRL run (each training seed and draw) is rolled out with its
+            model before RL on the N seeds below the evaluation seeds, and the family
+            ``transrl(sigma=...,selected)`` takes per run the evaluation rows of the model
+            with the lower mean validation TTT (no retraining; :func:`selected_episodes`).
+            A network absent (or 0): no selection. ``smoke`` 2, ``small`` 20 and ``paper`` 40
+            on two-route (none on the corridor: 11-12 s per episode).
 
     The ``small`` budget (2 cores). Training: 60 (two-route) / 30 (corridor) episodes per
     run; training seeds 0 and 500 for TransRL at the default sigma, SAC and PPO (disjoint
@@ -191,10 +220,13 @@ class Budget:
 
     Wall time of ``small`` on 2 cores (:func:`estimated_hours`: SUMO episode slots x seconds
     per episode, plus :data:`RUN_OVERHEAD_S` per run): two-route 3140 evaluation + 750
-    training + 130 teacher + 180 UE-check + 74 reference slots and 25 runs, i.e. 82 / 99 /
-    117 min at 1.0 / 1.25 / 1.5 s per episode (target 2 h; measured 87 min with 24 runs);
-    corridor 420 + 197 + 90 + 32 + 78 slots and 13 runs, 154 / 168 min at 11 / 12 s per episode
-    (target 3 h).
+    training + 130 teacher + 180 UE-check + 74 reference slots, the model selection's 120
+    validation slots (6 runs x 2 x 20 episodes / 2 workers) and at most 230 slots of evaluating
+    kept models before RL (seed 500's at the three betas, (60 + 300 + 100) / 2), and 25 runs,
+    i.e. 88 / 107 / 126 min at 1.0 / 1.25 / 1.5 s per episode (82 / 99 / 117 without the
+    selection; target 2 h, met up to 1.42 s per episode; measured 87 min with 24 runs and no
+    selection); corridor (no selection) 420 + 197 + 90 + 32 + 78 slots and 13 runs, 154 / 168
+    min at 11 / 12 s per episode (target 3 h).
     """
 
     name: str
@@ -211,6 +243,7 @@ class Budget:
     mismatch_seeds: tuple[int, ...] = (0,)
     fallback_distance: float | None = FALLBACK_DISTANCE
     sweep: SigmaTable = ()
+    validation_episodes: Mapping[str, int] = field(default_factory=dict)
 
     def evaluation_episodes(self, network: str, beta: float) -> int:
         """Evaluation episodes per policy of ``network`` at ``beta``."""
@@ -231,19 +264,21 @@ BUDGETS = {
                     (DEFAULT_SIGMA,), {"two-route": (0.10,), "corridor": (0.10,)}, 10, 2,
                     TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=200),
                     WarmStartConfig(teacher_rollouts=2, bc_iterations=100, critic_steps=50),
-                    fallback_distance=None),
+                    fallback_distance=None, validation_episodes={"two-route": 2}),
     "small": Budget("small", {"two-route": 60, "corridor": 30},
                     {"two-route": {0.05: 60, 0.10: 300, 0.20: 100}, "corridor": 40},
                     (DEFAULT_SIGMA,), PAPER_BETAS, 100, 20, TeacherConfig(),
                     train_seeds=(0, 500), mismatch_seeds=(0, 1, 2),
                     sweep={"two-route": {0.05: (PAPER_SIGMA,), 0.10: (PAPER_SIGMA, SD_SIGMA),
-                                         0.20: (PAPER_SIGMA,)}}),
+                                         0.20: (PAPER_SIGMA,)}},
+                    validation_episodes={"two-route": 20}),
     "paper": Budget("paper", {"two-route": 300, "corridor": 300},
                     {"two-route": 400, "corridor": 100}, (DEFAULT_SIGMA, 0.05, 0.10, 0.20),
                     PAPER_BETAS,
                     200, 50, TeacherConfig(rollouts=4, perturbed_rollouts=16),
                     train_seeds=(0, 500), mismatch_seeds=(0, 1, 2),
-                    sweep={"two-route": {0.10: (SD_SIGMA,)}}),
+                    sweep={"two-route": {0.10: (SD_SIGMA,)}},
+                    validation_episodes={"two-route": 40}),
 }
 
 
@@ -370,6 +405,111 @@ def before_rl_runs(network: str, runs: list[StudyRun]) -> list[StudyRun]:
     return list(chosen.values())
 
 
+def selected_family(family: str) -> str:
+    """``transrl(sigma=0.01)`` -> ``transrl(sigma=0.01,selected)`` (:data:`SELECTED`)."""
+    return f"{family[:-1]},{SELECTED})" if family.endswith(")") else f"{family}({SELECTED})"
+
+
+def selection_runs(budget: Budget, network: str, runs: list[StudyRun] | tuple[StudyRun, ...]
+                   ) -> list[StudyRun]:
+    """The runs model selection applies to (:attr:`Budget.validation_episodes` of
+    ``network`` > 0): the warm-started TransRL runs at the default sigma without the fallback,
+    every training seed and draw (their trained ``model.zip``; not the before-RL entries)."""
+    if budget.validation_episodes.get(network, 0) <= 0:
+        return []
+    return [run for run in runs
+            if run.config.algo == "transrl" and warm_start_on(run.config) and run.twin is None
+            and not run.before_rl and run.config.sigma == DEFAULT_SIGMA
+            and run.config.sigma_kind == TrainConfig.sigma_kind]
+
+
+def check_selection_seeds(budget: Budget, network: str) -> None:
+    """Refuse a budget whose validation seeds (:func:`~transrl_sumo.evaluation.selection.
+    validation_seeds`) meet the training demand seeds of any of its runs on ``network`` (every
+    beta) or its evaluation seeds, before any work.
+
+    Raises:
+        UsageError: one line naming the budget and the overlap.
+    """
+    count = budget.validation_episodes.get(network, 0)
+    if count <= 0:
+        return
+    seeds = validation_seeds(count)
+    for beta in budget.betas[network]:
+        training = {seed for run in plan_runs(budget, network, beta, Path("."))
+                    for seed in training_seeds(run)}
+        first = EvaluationConfig.seed
+        check_validation_seeds(seeds, training,
+                               range(first, first + budget.evaluation_episodes(network, beta)),
+                               f"budget {budget.name!r} on {network} at beta {beta:g}")
+
+
+def selected_episodes(network: str, budget: Budget, beta: float, evaluation: StudyEvaluation,
+                      rows: pd.DataFrame, workers: int, with_draws: bool
+                      ) -> tuple[pd.DataFrame | None, list[tuple[StudyRun, Selection]]]:
+    """Model selection for the :func:`selection_runs` of ``evaluation`` (whose episodes are
+    ``rows``, as :func:`~transrl_sumo.evaluation.evaluate.evaluate` returned them): per run
+    :func:`~transrl_sumo.evaluation.selection.select_model` between its ``model.zip`` and its
+    ``initial_model.zip`` (record ``selection.json`` and rollouts ``validation/`` in the run's
+    directory; reused on a re-run), then the evaluation rows of the kept model, tagged as
+    family :func:`selected_family` with the run's training seed. A kept model before RL
+    that the study did not evaluate (training seeds after the first) is evaluated on the same
+    evaluation seeds in :data:`SELECTED_EVALUATION` beside the evaluation (resumable like
+    it). Returns (rows or None without selection, [(run, selection)])."""
+    chosen = selection_runs(budget, network, evaluation.runs)
+    if not chosen:
+        return None, []
+    count = budget.evaluation_episodes(network, beta)
+    first = EvaluationConfig.seed
+    kept_runs, outcomes = [], []
+    for run in chosen:
+        selection = select_model(
+            network, run.model, replace(run, before_rl=True).model, run.directory,
+            episodes=budget.validation_episodes[network], beta=beta, workers=workers,
+            context=evaluation.context, training_seeds=training_seeds(run),
+            evaluation_seeds=range(first, first + count))
+        outcomes.append((run, selection))
+        kept_runs.append(replace(run, family=selected_family(run.family),
+                                 before_rl=not selection.kept_trained))
+    missing = tuple(run.model for run in kept_runs if run.model not in set(rows["spec"]))
+    if missing:
+        config = EvaluationConfig(policies=missing, episodes=count, beta=beta, workers=workers,
+                                  context=evaluation.context)
+        extra = evaluate(network, config, evaluation.directory.parent / SELECTED_EVALUATION)
+        rows = pd.concat([rows, extra], ignore_index=True)
+    kept = rows[rows["spec"].isin([run.model for run in kept_runs])]
+    return (tag_episodes(kept, replace(evaluation, runs=tuple(kept_runs)), beta, with_draws),
+            outcomes)
+
+
+def selection_frame(outcomes: Sequence[tuple[float, StudyRun, Selection]]) -> pd.DataFrame:
+    """``selection.csv``: one row per selection (mean validation TTTs and difference, veh·h)."""
+    return pd.DataFrame([{
+        "beta": beta, "mismatch_seed": run.draw, "run": run.family, "train_seed": run.seed,
+        "first_validation_seed": sel.seeds[0], "validation_episodes": len(sel.seeds),
+        "trained_veh_h": sel.trained_mean_veh_h, "before_rl_veh_h": sel.before_rl_mean_veh_h,
+        "diff_veh_h": sel.difference_veh_h, "diff_ci_low_veh_h": sel.ci_low_veh_h,
+        "diff_ci_high_veh_h": sel.ci_high_veh_h,
+        "kept": "trained" if sel.kept_trained else "before RL"} for beta, run, sel in outcomes])
+
+
+def selection_markdown(outcomes: Sequence[tuple[float, StudyRun, Selection]]) -> str:
+    """Per selection: beta, draw, run, training seed, the validation seeds, both mean TTTs
+    (veh·h), the paired difference trained − before RL with its 95 % interval, and the model
+    kept."""
+    head = ["beta", "draw", "run", "training seed", "validation seeds", "trained",
+            "before RL", "Δ trained − before RL [95 %]", "kept"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---:|" * len(head)]
+    for beta, run, sel in outcomes:
+        lines.append("| " + " | ".join([
+            f"{beta:g}", "" if run.draw is None else str(run.draw), run.family, str(run.seed),
+            f"{sel.seeds[0]}-{sel.seeds[-1]}", f"{sel.trained_mean_veh_h:.2f}",
+            f"{sel.before_rl_mean_veh_h:.2f}",
+            f"{sel.difference_veh_h:+.2f} [{sel.ci_low_veh_h:+.2f}, {sel.ci_high_veh_h:+.2f}]",
+            "trained" if sel.kept_trained else "before RL"]) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def plan_evaluations(budget: Budget, network: str, beta_dir: Path,
                      runs: list[StudyRun]) -> list[StudyEvaluation]:
     """Without a mismatch one evaluation of everything; with one, an evaluation of the
@@ -407,8 +547,12 @@ def sumo_workload(budget: Budget, network: str, workers: int = EvaluationConfig.
     to rollouts), ``teacher`` (imitation and warm-start rollouts, in the training process),
     ``ue_check`` (UE on every training demand seed, ``workers`` processes), ``reference``
     (the reward baseline's UE episodes and the SUMO solves: UE, the baseline's UE, so-sumo;
-    one process) and ``evaluation`` (``workers`` processes); ``runs``: training runs."""
-    slots = dict.fromkeys(("training", "teacher", "ue_check", "reference", "evaluation"), 0.0)
+    one process), ``evaluation`` (``workers`` processes), ``validation`` (model selection: 2 x
+    N per selected run) and ``selected_evaluation`` (an upper bound: every selected run whose
+    model before RL the study does not evaluate keeps it and has it evaluated); ``runs``:
+    training runs."""
+    slots = dict.fromkeys(("training", "teacher", "ue_check", "reference", "evaluation",
+                           "validation", "selected_evaluation"), 0.0)
     runs = 0
     refs = references(network)
     for beta in budget.betas[network]:
@@ -426,6 +570,12 @@ def sumo_workload(budget: Budget, network: str, workers: int = EvaluationConfig.
         count = budget.evaluation_episodes(network, beta)
         slots["evaluation"] += sum(len(e.policies) * count / workers
                                    for e in plan_evaluations(budget, network, Path("."), planned))
+        selected = selection_runs(budget, network, planned)
+        evaluated = {run.directory for run in before_rl_runs(network, planned)}
+        slots["validation"] += len(selected) * 2 * budget.validation_episodes.get(network, 0) \
+            / workers
+        slots["selected_evaluation"] += sum(  # at most: every kept model is the one before RL
+            count / workers for run in selected if run.directory not in evaluated)
     slots["reference"] += budget.sumo_iterations * (1 + ("so-sumo" in refs)) \
         + AssignmentContext().sumo_iterations  # the reward baseline's own UE solve
     return {**slots, "runs": float(runs)}
@@ -461,11 +611,13 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
         raise UsageError(f"budget must be one of {', '.join(BUDGETS)}, got {budget_name!r}")
     check_setting(EvaluationConfig, "workers", workers)
     steps = resolve_scenario(network).timing.intervals  # before --out: a refused one leaves none
-    out = check_output_dir(out_dir or f"runs/reproduce-{network}-{budget_name}", out_label)
     budget = BUDGETS[budget_name]
+    check_selection_seeds(budget, network)
+    out = check_output_dir(out_dir or f"runs/reproduce-{network}-{budget_name}", out_label)
     say = log or (lambda message: None)
     timings: dict[str, float] = {}
     all_episodes, curves, train_rows, all_runs = [], {}, [], []
+    selections: list[tuple[float, StudyRun, Selection]] = []
     for beta in budget.betas[network]:
         beta_dir = out / f"beta-{beta:g}"
         runs = plan_runs(budget, network, beta, beta_dir)
@@ -497,22 +649,31 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
             timings[f"evaluate beta={beta:g}{where}"] = time.perf_counter() - started
             all_episodes.append(tag_episodes(rows, evaluation, beta,
                                              MISMATCH[network] is not None))
+            if selection_runs(budget, network, evaluation.runs):
+                say(f"[{network} beta={beta:g}{where}] model selection on "
+                    f"{budget.validation_episodes[network]} validation seeds")
+                started = time.perf_counter()
+                selected, outcomes = selected_episodes(network, budget, beta, evaluation, rows,
+                                                       workers, MISMATCH[network] is not None)
+                timings[f"select beta={beta:g}{where}"] = time.perf_counter() - started
+                all_episodes.append(selected)
+                selections += [(beta, run, selection) for run, selection in outcomes]
     episodes = pd.concat(all_episodes, ignore_index=True)
     if MISMATCH[network] is not None:
         episodes = broadcast_shared_rows(episodes, "mismatch_seed")
         episodes["mismatch_seed"] = episodes["mismatch_seed"].astype(int)
     order = [*map(_shown_name, references(network)),
              *(run.family for run in before_rl_runs(network, all_runs)),
-             *(run.family for run in all_runs)]
+             *(run.family for run in all_runs),
+             *(selected_family(run.family) for _, run, _ in selections)]
     episodes = in_table_order(episodes, order)
     return _report(network, budget, out, episodes, curves, pd.DataFrame(train_rows), all_runs,
-                   timings)
+                   timings, selections)
 
 
 def training_seeds(run: StudyRun) -> range:
     """The demand seeds of a run's training episodes (row k: seed + k)."""
-    episodes = planned_episodes(run.config, AlgorithmChoice(algo=run.config.algo))
-    return range(run.config.seed, run.config.seed + episodes)
+    return run_training_seeds(run.config)
 
 
 def contiguous(seeds: list[int]) -> list[tuple[int, int]]:
@@ -762,7 +923,8 @@ def mean_curves(curves: dict[str, list[pd.DataFrame]]) -> dict[str, pd.DataFrame
 
 def _report(network: str, budget: Budget, out: Path, episodes: pd.DataFrame,
             curves: dict[str, list[pd.DataFrame]], training: pd.DataFrame,
-            runs: list[StudyRun], timings: dict[str, float]) -> Path:
+            runs: list[StudyRun], timings: dict[str, float],
+            selections: Sequence[tuple[float, StudyRun, Selection]] = ()) -> Path:
     with_draws = MISMATCH[network] is not None
     families, members = study_summaries(episodes, with_draws)
     title = f"{network}, budget {budget.name}: TTT on common random demand"
@@ -770,6 +932,8 @@ def _report(network: str, budget: Budget, out: Path, episodes: pd.DataFrame,
     atomic_write_text(out / "summary_seeds.csv", members.to_csv(index=False, lineterminator="\n"))
     write_episodes_csv(episodes, out / "episodes.csv")
     atomic_write_text(out / "training.csv", training.to_csv(index=False))
+    if selections:
+        atomic_write_text(out / "selection.csv", selection_frame(selections).to_csv(index=False))
     groups = ["beta", "mismatch_seed"] if with_draws else ["beta"]
     by_family = episodes.assign(policy=episodes["family"])
     plot_ttt_distribution(by_family, out / "ttt.png", title, group_by=groups)
@@ -804,6 +968,7 @@ def _report(network: str, budget: Budget, out: Path, episodes: pd.DataFrame,
              "seed; `share_overridden_steps`: training steps where the safety fallback "
              "executed the teacher's action. `seconds`: nan for a run finished earlier.", "",
              "### Safety fallback", "", fallback_table(training, runs),
+             *selection_lines(selections),
              "Mean wall time per evaluation episode and worker (s): "
              + ", ".join(f"beta={b:g}: {s:.2f}" for b, s in eval_rows.items()), "",
              "## Stage timings (s)", "",
@@ -818,6 +983,20 @@ def _report(network: str, budget: Budget, out: Path, episodes: pd.DataFrame,
     return report
 
 
+def selection_lines(selections: Sequence[tuple[float, StudyRun, Selection]]) -> list[str]:
+    """The report's section on model selection (none without it)."""
+    if not selections:
+        return []
+    return ["### Model selection on validation seeds (beyond the paper)", "",
+            "Per default-sigma TransRL run, its trained model and its model before RL "
+            "(warm-started, acting as pre-DSO) rolled out deterministically on the same "
+            f"validation demand seeds (the block below the evaluation seeds "
+            f"{VALIDATION_SEED_END}..; disjoint from every training seed); rule: "
+            f"{selections[0][2].rule}. The rows `...,{SELECTED})` of the tables are the "
+            "evaluation episodes of the model kept (nothing retrained). Mean validation TTT, "
+            "veh·h:", "", selection_markdown(selections)]
+
+
 def design_lines(network: str, budget: Budget) -> list[str]:
     """The study's design in a few lines (what is compared on what)."""
     counts = budget.eval_episodes[network]
@@ -827,6 +1006,12 @@ def design_lines(network: str, budget: Budget) -> list[str]:
              f"{', '.join(map(str, budget.train_seeds))} for every learner (seed s: demand "
              "seeds s, s + 1, ...). Evaluation: every policy on the same demand seeds "
              f"{EvaluationConfig.seed}.. ({per_beta} episodes per policy)."]
+    validation = budget.validation_episodes.get(network, 0)
+    if validation > 0:
+        seeds = validation_seeds(validation)
+        lines.append(f"Model selection on validation seeds (beyond the paper): every "
+                     f"default-sigma TransRL run against its model before RL on demand seeds "
+                     f"{seeds[0]}-{seeds[-1]}; family `...,{SELECTED})`.")
     if MISMATCH[network] is not None:
         low, high = MISMATCH[network]
         lines.append(f"CTM mismatch ±{low:.0%}–{high:.0%}, draws (mismatch seeds) "
