@@ -497,12 +497,13 @@ def selection_markdown(outcomes: Sequence[tuple[float, StudyRun, Selection]]) ->
     """Per selection: beta, draw, run, training seed, the validation seeds, both mean TTTs
     (veh·h), the paired difference trained − before RL with its 95 % interval, and the model
     kept."""
-    head = ["beta", "draw", "run", "training seed", "validation seeds", "trained",
-            "before RL", "Δ trained − before RL [95 %]", "kept"]
+    with_draws = any(run.draw is not None for _, run, _ in outcomes)
+    head = ["beta", *(["draw"] if with_draws else []), "run", "training seed",
+            "validation seeds", "trained", "before RL", "Δ trained − before RL [95 %]", "kept"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---:|" * len(head)]
     for beta, run, sel in outcomes:
         lines.append("| " + " | ".join([
-            f"{beta:g}", "" if run.draw is None else str(run.draw), run.family, str(run.seed),
+            f"{beta:g}", *([str(run.draw)] if with_draws else []), run.family, str(run.seed),
             f"{sel.seeds[0]}-{sel.seeds[-1]}", f"{sel.trained_mean_veh_h:.2f}",
             f"{sel.before_rl_mean_veh_h:.2f}",
             f"{sel.difference_veh_h:+.2f} [{sel.ci_low_veh_h:+.2f}, {sel.ci_high_veh_h:+.2f}]",
