@@ -187,14 +187,17 @@ def select_model(network: str | Path, trained: str, before_rl: str, directory: P
                  workers: int = EvaluationConfig.workers,
                  context: AssignmentContext | None = None,
                  training_seeds: Iterable[int] = (),
-                 evaluation_seeds: Iterable[int] = ()) -> Selection:
+                 evaluation_seeds: Iterable[int] = (),
+                 incidents: tuple[str, ...] = (), sumo_mode: str | None = None,
+                 guidance: str | None = None) -> Selection:
     """Choose between ``trained`` and ``before_rl`` (policy specifications: a
     ``PATH/model.zip`` or any policy of ``evaluate``) on ``episodes`` validation seeds.
 
     See the module docstring for the seeds, the rule and the record
     (``directory/selection.json``; the rollouts in ``directory/validation/``). ``beta``:
     demand variation of the rollouts; ``context``: settings of assignment-based policies
-    (default: ``AssignmentContext()``).
+    (default: ``AssignmentContext()``); ``incidents``, ``sumo_mode``, ``guidance``: the
+    simulated system, as in :class:`EvaluationConfig` (a run's own, for :func:`select_run`).
 
     Raises:
         UsageError: before any simulation, for two equal specifications, a number of
@@ -208,7 +211,9 @@ def select_model(network: str | Path, trained: str, before_rl: str, directory: P
     seeds = validation_seeds(episodes)
     check_validation_seeds(seeds, training_seeds, evaluation_seeds, str(directory))
     config = EvaluationConfig(policies=(trained, before_rl), episodes=episodes, seed=seeds[0],
-                              beta=beta, workers=workers, context=context or AssignmentContext())
+                              beta=beta, incidents=incidents, sumo_mode=sumo_mode,
+                              guidance=guidance, workers=workers,
+                              context=context or AssignmentContext())
     tasks = [(spec, i, seed) for i, seed in enumerate(seeds) for spec in config.policies]
     key = cache_key("model_selection", {"rule": RULE, "episodes": episode_keys(
         scenario_directory(network), config, tasks)})
@@ -275,7 +280,9 @@ def select_run(network: str | Path, config: TrainConfig, run_dir: Path | str, ep
     return select_model(network, str(run_dir / "model.zip"), str(initial), run_dir,
                         episodes=episodes, beta=config.beta, workers=workers, context=context,
                         training_seeds=run_training_seeds(config),
-                        evaluation_seeds=default_evaluation_seeds())
+                        evaluation_seeds=default_evaluation_seeds(),
+                        incidents=config.incidents, sumo_mode=config.sumo_mode,
+                        guidance=config.guidance)
 
 
 __all__ = ["RULE", "SELECTION_FILE", "VALIDATION_DIR", "VALIDATION_SEED_END", "Selection",
