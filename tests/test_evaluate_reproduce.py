@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import signal
 from pathlib import Path
 
@@ -61,8 +62,8 @@ def test_reproduce_smoke_budget(tmp_path: Path) -> None:
         assert f"| {policy} #0 |" in text, policy  # the table per training seed
     assert "paired Student-t interval" in text  # the method line
     for name in ("summary.csv", "summary.md", "summary_seeds.csv", "episodes.csv",
-                 "training.csv", "ttt.png", "paired_differences.png", "training.png",
-                 "policy_evolution.png"):
+                 "training.csv", "training_curve.csv", "ttt.png", "paired_differences.png",
+                 "training.png", "policy_evolution.png"):
         assert (tmp_path / name).stat().st_size > 0, name
     episodes = pd.read_csv(tmp_path / "episodes.csv")
     assert episodes.groupby("policy")["seed"].apply(sorted).map(tuple).nunique() == 1
@@ -90,6 +91,7 @@ def test_reproduce_smoke_budget(tmp_path: Path) -> None:
         assert training.loc[run, "share_overridden_steps"] == pytest.approx(
             rows["overridden_steps"].sum() / (len(rows) * 12))
         assert training.loc[run, "episodes"] == len(rows)
+        assert training.loc[run, "curve"] == "no interval"  # 2 episodes: no third of 2 or more
     # SUMO episodes beside the training ones: the smoke teacher imitates in 1 + 1 episodes
     # and the warm start adds 2 noisy teacher rollouts (TransRL only)
     run = "transrl(sigma=0.01)"
@@ -236,6 +238,18 @@ def test_reproduce_rerun_skips_finished_runs_and_episodes(tmp_path: Path, monkey
     assert len(again) == len(lines["draw-1/evaluation"])  # only the missing episodes re-run
     pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "summary.csv", dtype={"draw": str}),
                                   summary, check_exact=True)
+
+    # the finished study copied elsewhere: its tables rebuilt from its files, nothing run again
+    moved = tmp_path.parent / f"{tmp_path.name}-moved"
+    shutil.copytree(tmp_path, moved)
+    curves = pd.read_csv(moved / "training_curve.csv", dtype={"mismatch_seed": str})
+    assert ("pooled", fallback) in set(zip(curves["mismatch_seed"], curves["run"], strict=True))
+    reproduce(network, "tiny", moved, workers=1)
+    for where, log in logs.items():
+        assert (moved / log.relative_to(tmp_path)).read_text() == log.read_text(), where
+    for name in ("summary.csv", "training_curve.csv"):
+        pd.testing.assert_frame_equal(pd.read_csv(moved / name), pd.read_csv(tmp_path / name),
+                                      check_exact=True)
 
 
 def test_small_budget_meets_the_half_width_rule_and_the_wall_time_targets() -> None:

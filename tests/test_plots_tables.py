@@ -180,6 +180,20 @@ def test_training_curves_png(tmp_path: Path) -> None:
         plot_training_curves({"bad": pd.DataFrame({"episode": [0]})}, tmp_path / "x.png", "x")
 
 
+def test_training_curves_with_excess_over_ue_png(tmp_path: Path) -> None:
+    """With ``ue_ttt`` a third panel on top: TTT minus same-seed UE, veh·h."""
+    episodes = np.arange(30)
+    ue = 6000.0 + 500.0 * np.sin(episodes)  # the demand's noise, shared by the runs
+    curves = {
+        "sac": pd.DataFrame({"episode": episodes, "ttt": ue + 3600.0 - 60 * episodes,
+                             "ue_ttt": ue, "return": 0.01 * episodes}),
+        "ppo": pd.DataFrame({"episode": episodes, "ttt": ue + 1800.0}),  # no UE: TTT only
+    }
+    path = plot_training_curves(curves, tmp_path / "curves.png", "Training",
+                                style=PlotStyle(dpi=60))
+    _assert_png(path, 480, round(4.5 * 2.2 * 60))
+
+
 def test_policy_evolution_png(tmp_path: Path) -> None:
     ratios = {
         "TransRL": np.array([0.5, 0.6, 0.7, 0.6]),

@@ -35,8 +35,11 @@ update (its warm-started ``initial_model.zip``, first training seed; family ``..
 
 **Outputs** in ``out_dir``: ``report.md``; ``summary.csv/md`` (per family), ``summary_seeds.csv``
 (per training seed), ``episodes.csv`` (with draws, the rows of the shared policies once per
-draw), ``training.csv``; ``ttt.png``, ``paired_differences.png``,
-``training.png``, ``policy_evolution.png``. Re-running after an interruption continues where it
+draw), ``training.csv`` (per run; with its training curve against UE on the same demand
+seeds, :mod:`~transrl_sumo.evaluation.curves`), ``training_curve.csv`` (that curve statistic
+per run and pooled over training seeds, and over draws); ``ttt.png``,
+``paired_differences.png``, ``training.png`` (top panel: TTT in excess of same-seed UE),
+``policy_evolution.png``. Re-running after an interruption continues where it
 stopped: a training run that finished with the same configuration (its ``model.zip`` and
 ``finished.json``) is skipped (its time shows as nan), an unfinished one resumes from its last
 checkpoint, and each evaluation simulates only the episodes missing from its
@@ -61,6 +64,8 @@ from pathlib import Path
 import pandas as pd
 
 from transrl_sumo.errors import UsageError
+from transrl_sumo.evaluation.curves import METHOD as CURVE_METHOD
+from transrl_sumo.evaluation.curves import curve_table, run_trend_columns
 from transrl_sumo.evaluation.evaluate import (
     EvaluationConfig,
     evaluate,
@@ -73,6 +78,7 @@ from transrl_sumo.evaluation.metrics import (
     summarise_policies,
 )
 from transrl_sumo.evaluation.plots import (
+    PlotStyle,
     plot_paired_differences,
     plot_policy_evolution,
     plot_training_curves,
@@ -465,7 +471,7 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
     budget = BUDGETS[budget_name]
     say = log or (lambda message: None)
     timings: dict[str, float] = {}
-    all_episodes, curves, train_rows, all_runs = [], {}, [], []
+    all_episodes, curves, train_rows, all_runs, train_episodes = [], {}, [], [], []
     for beta in budget.betas[network]:
         beta_dir = out / f"beta-{beta:g}"
         runs = plan_runs(budget, network, beta, beta_dir)
@@ -485,6 +491,7 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
             timings[f"train {name}"] = seconds
             curves.setdefault(_curve_name(run, beta), []).append(episodes)
             train_rows.append(training_row(run, beta, episodes, seconds, steps))
+            train_episodes.append(tag_training_episodes(run, beta, episodes))
         for evaluation in plan_evaluations(budget, network, beta_dir, runs):
             count = budget.evaluation_episodes(network, beta)
             where = "" if evaluation.draw is None else f" draw={evaluation.draw}"
@@ -506,7 +513,7 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
              *(run.family for run in all_runs)]
     episodes = in_table_order(episodes, order)
     return _report(network, budget, out, episodes, curves, pd.DataFrame(train_rows), all_runs,
-                   timings)
+                   timings, training_curves(pd.concat(train_episodes, ignore_index=True)))
 
 
 def training_seeds(run: StudyRun) -> range:
@@ -652,15 +659,52 @@ def training_row(run: StudyRun, beta: float, episodes: pd.DataFrame, seconds: fl
     except (OSError, ValueError):
         mse = None
     row: dict[str, object] = {"beta": beta}
-    if run.draw is not None or run.config.mismatch is not None:
-        row["mismatch_seed"] = run.draw if run.draw is not None else "shared"
+    if _has_draw_column(run):
+        row["mismatch_seed"] = _draw_cell(run)
     row.update({
         "run": run.family, "train_seed": run.seed, "episodes": len(episodes),
         **sumo_episode_columns(run.directory), "seconds": seconds,
         "wall_s_per_episode": _column_mean(episodes, "wall_seconds"),
         "teacher_mse": mse, "share_worse_than_ue": _column_mean(episodes, "worse_than_ue"),
-        "share_overridden_steps": overridden_share(episodes, steps_per_episode)})
+        "share_overridden_steps": overridden_share(episodes, steps_per_episode),
+        **run_trend_columns(episodes, f"training episodes of {_run_name(run, beta)}")})
     return row
+
+
+def _has_draw_column(run: StudyRun) -> bool:
+    return run.draw is not None or run.config.mismatch is not None
+
+
+def _draw_cell(run: StudyRun) -> int | str:
+    """The run's ``mismatch_seed`` cell: its draw, or ``shared`` (by the draws)."""
+    return run.draw if run.draw is not None else "shared"
+
+
+def tag_training_episodes(run: StudyRun, beta: float, episodes: pd.DataFrame) -> pd.DataFrame:
+    """A run's training episodes with ``beta`` (and ``mismatch_seed``: :func:`_draw_cell`),
+    ``run`` (its family) and ``train_seed`` in front, for :func:`training_curves`."""
+    keys: dict[str, object] = {"beta": beta}
+    if _has_draw_column(run):
+        keys["mismatch_seed"] = _draw_cell(run)
+    keys |= {"run": run.family, "train_seed": run.seed}
+    frame = episodes.copy()
+    for i, (column, value) in enumerate(keys.items()):
+        frame.insert(i, column, [value] * len(frame))
+    return frame
+
+
+def training_curves(train_episodes: pd.DataFrame) -> pd.DataFrame:
+    """The training-curve table (:func:`~transrl_sumo.evaluation.curves.curve_table`): per
+    beta (and draw) and run one row per training seed and one pooled over the seeds; with
+    draws also one pooled over the draws (``mismatch_seed`` = ``pooled``). Empty (no columns
+    but the keys) if no run records ``ue_ttt``."""
+    with_draws = "mismatch_seed" in train_episodes.columns
+    groups = ["beta", "mismatch_seed"] if with_draws else ["beta"]
+    if "ue_ttt" not in train_episodes.columns:
+        return pd.DataFrame(columns=[*groups, "run", "train_seed"])
+    measured = train_episodes[train_episodes["ue_ttt"].notna()]
+    return curve_table(measured, group_by=groups,
+                       pool_over="mismatch_seed" if with_draws else None)
 
 
 # -- the report ----------------------------------------------------------------------------------
@@ -749,12 +793,40 @@ def fallback_table(training: pd.DataFrame, runs: list[StudyRun]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def curve_markdown(curve_rows: pd.DataFrame) -> str:
+    """The training-curve table: the keys, then the mean excess over same-seed UE (veh·h, 2
+    decimals) of the first and last third and Δ with its Welch interval, and the verdict."""
+    if curve_rows.empty or "curve" not in curve_rows.columns:
+        return "No training run records UE on its demand seeds.\n"
+    keys = list(curve_rows.columns[: list(curve_rows.columns).index("episodes") + 1])
+    head = [*keys, "first third (veh·h)", "last third (veh·h)",
+            "Δ last − first (veh·h) [95 % Welch]", "curve"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---:|" * len(head)]
+    for _, row in curve_rows.iterrows():
+        cells = [f"{row[k]:g}" if isinstance(row[k], float) else str(row[k]) for k in keys]
+        cells += [_two(row["excess_first_third_veh_h"]), _two(row["excess_last_third_veh_h"]),
+                  f"{_two(row['excess_change_veh_h'])} [{_two(row['excess_change_ci_low_veh_h'])}"
+                  f", {_two(row['excess_change_ci_high_veh_h'])}]", str(row["curve"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _two(value: float) -> str:
+    return "nan" if math.isnan(float(value)) else f"{float(value):+.2f}"
+
+
+def curve_style(train_episodes: int) -> PlotStyle:
+    """``training.png``'s style: a moving average over a third of a run's ``train_episodes``
+    (the span of the first/last-third comparison; at least 1 episode)."""
+    return PlotStyle(rolling_window=max(1, train_episodes // 3))
+
+
 def mean_curves(curves: dict[str, list[pd.DataFrame]]) -> dict[str, pd.DataFrame]:
     """Per family (and beta, draw) the training curve averaged over its training seeds per
-    episode index."""
+    episode index (``ttt``, and ``ue_ttt`` and ``return`` where every seed has them)."""
     averaged = {}
     for name, tables in curves.items():
-        columns = [c for c in ("ttt", "return") if all(c in t for t in tables)]
+        columns = [c for c in ("ttt", "ue_ttt", "return") if all(c in t for t in tables)]
         stacked = pd.concat([t[["episode", *columns]] for t in tables])
         averaged[name] = stacked.groupby("episode", as_index=False)[columns].mean()
     return averaged
@@ -762,7 +834,8 @@ def mean_curves(curves: dict[str, list[pd.DataFrame]]) -> dict[str, pd.DataFrame
 
 def _report(network: str, budget: Budget, out: Path, episodes: pd.DataFrame,
             curves: dict[str, list[pd.DataFrame]], training: pd.DataFrame,
-            runs: list[StudyRun], timings: dict[str, float]) -> Path:
+            runs: list[StudyRun], timings: dict[str, float], curve_rows: pd.DataFrame
+            ) -> Path:
     with_draws = MISMATCH[network] is not None
     families, members = study_summaries(episodes, with_draws)
     title = f"{network}, budget {budget.name}: TTT on common random demand"
@@ -770,14 +843,16 @@ def _report(network: str, budget: Budget, out: Path, episodes: pd.DataFrame,
     atomic_write_text(out / "summary_seeds.csv", members.to_csv(index=False, lineterminator="\n"))
     write_episodes_csv(episodes, out / "episodes.csv")
     atomic_write_text(out / "training.csv", training.to_csv(index=False))
+    atomic_write_text(out / "training_curve.csv", curve_rows.to_csv(index=False))
     groups = ["beta", "mismatch_seed"] if with_draws else ["beta"]
     by_family = episodes.assign(policy=episodes["family"])
     plot_ttt_distribution(by_family, out / "ttt.png", title, group_by=groups)
     plot_paired_differences(families, out / "paired_differences.png",
                             f"{network}: TTT − TTT({PAIRED_WITH}) per demand seed, mean and "
                             "95 % interval")
+    style = curve_style(budget.train_episodes[network])
     plot_training_curves(mean_curves(curves), out / "training.png",
-                         f"{network}: training episodes (mean over training seeds)")
+                         f"{network}: training episodes (mean over training seeds)", style=style)
     betas = sorted(episodes["beta"].unique())
     shown_beta = betas[len(betas) // 2]  # the middle beta (0.1 in the paper's settings)
     shown = by_family[by_family["beta"] == shown_beta]
@@ -802,7 +877,12 @@ def _report(network: str, budget: Budget, out: Path, episodes: pd.DataFrame,
              "episodes, into the replay buffer) before them; `sumo_episodes` is the total. "
              "`share_worse_than_ue`: training episodes with TTT above UE's on the same demand "
              "seed; `share_overridden_steps`: training steps where the safety fallback "
-             "executed the teacher's action. `seconds`: nan for a run finished earlier.", "",
+             "executed the teacher's action. `seconds`: nan for a run finished earlier. "
+             "`excess_*`, `curve`: the training curve against UE, below.", "",
+             "### Training curve against UE on the same demand seed", "",
+             curve_markdown(curve_rows), CURVE_METHOD + " In `training.png` the top panel "
+             f"shows e with its {style.rolling_window}-episode trailing mean (mean over "
+             "training seeds).", "",
              "### Safety fallback", "", fallback_table(training, runs),
              "Mean wall time per evaluation episode and worker (s): "
              + ", ".join(f"beta={b:g}: {s:.2f}" for b, s in eval_rows.items()), "",

@@ -8,6 +8,12 @@ SHA-256 of its model.zip and config.json), the episode index and its seed. A re-
 evaluation reuses the rows whose keys it needs and simulates only the others; a torn last line
 (a crash while writing) is dropped. Lines of other evaluations into the same directory stay in
 the file, unused. Not in the key: the toolkit's own code (after changing it, delete the file).
+
+A moved or copied study (its models now at another path) keeps its rows: a model's key also
+holds the path it had (its ``spec``), so a task whose key is missing takes a logged row of the
+same episode and seed whose key is exactly the one the task would have with that row's old path
+(:func:`relocated_rows`): the same model.zip and config.json contents, scenario, settings,
+episode and seed; only the directory differs.
 """
 
 from __future__ import annotations
@@ -30,28 +36,76 @@ def _scenario_digest(directory: Path) -> dict[str, str]:
     return {p.name: file_digest(p) for p in sorted(Path(directory).iterdir()) if p.is_file()}
 
 
+def _is_model(spec: str) -> bool:
+    return spec.endswith(".zip")
+
+
 def _policy_identity(spec: str) -> dict[str, Any]:
-    if not spec.endswith(".zip"):
+    if not _is_model(spec):
         return {"spec": spec}
     model = Path(spec)
     return {"spec": spec, "model": file_digest(model),
             "config": file_digest(model.parent / "config.json")}
 
 
+def _common(scenario_dir: Path, config: Any) -> dict[str, Any]:
+    return {"scenario": _scenario_digest(scenario_dir), "beta": config.beta,
+            "incidents": list(config.incidents),
+            "context": json.loads(json.dumps(asdict(config.context), default=str))}
+
+
+def _key(common: dict[str, Any], identity: dict[str, Any], episode: int, seed: int) -> str:
+    return cache_key("evaluation_episode", {**common, "policy": identity, "episode": episode,
+                                            "seed": seed})
+
+
 def episode_keys(scenario_dir: Path, config: Any, tasks: Iterable[tuple[str, int, int]]
                  ) -> list[str]:
     """One key per (spec, episode, seed) task of an evaluation ``config`` (see module)."""
-    common = {"scenario": _scenario_digest(scenario_dir), "beta": config.beta,
-              "incidents": list(config.incidents),
-              "context": json.loads(json.dumps(asdict(config.context), default=str))}
+    common = _common(scenario_dir, config)
     identities: dict[str, dict[str, Any]] = {}
     keys = []
     for spec, episode, seed in tasks:
         if spec not in identities:
             identities[spec] = _policy_identity(spec)
-        keys.append(cache_key("evaluation_episode", {**common, "policy": identities[spec],
-                                                     "episode": episode, "seed": seed}))
+        keys.append(_key(common, identities[spec], episode, seed))
     return keys
+
+
+def relocated_rows(scenario_dir: Path, config: Any, tasks: list[tuple[str, int, int]],
+                   missing: Iterable[int], logged: dict[str, dict]) -> dict[int, dict]:
+    """Rows for the ``missing`` task indices of a model whose directory moved (see module).
+
+    A logged row of a model (its ``spec`` another path ending in ``.zip``) with the task's
+    episode and seed is taken when its key equals the task's key computed with the row's old
+    ``spec`` and the files now at the task's path; its ``spec`` becomes the task's.
+
+    Returns:
+        Task index -> row, for the missing tasks found.
+    """
+    candidates: dict[tuple[int, int], list[tuple[str, dict]]] = {}
+    for key, row in logged.items():
+        old = row.get("spec")
+        if isinstance(old, str) and _is_model(old) and "episode" in row and "seed" in row:
+            candidates.setdefault((int(row["episode"]), int(row["seed"])), []).append((key, row))
+    if not candidates:
+        return {}
+    common = _common(scenario_dir, config)
+    identities: dict[str, dict[str, Any]] = {}
+    found: dict[int, dict] = {}
+    for i in missing:
+        spec, episode, seed = tasks[i]
+        if not _is_model(spec):
+            continue
+        for key, row in candidates.get((episode, seed), []):
+            if row["spec"] == spec:
+                continue
+            if spec not in identities:
+                identities[spec] = _policy_identity(spec)
+            if _key(common, {**identities[spec], "spec": row["spec"]}, episode, seed) == key:
+                found[i] = {**row, "spec": spec}
+                break
+    return found
 
 
 def read_episode_log(path: Path) -> dict[str, dict]:

@@ -27,6 +27,7 @@ from transrl_sumo.evaluation.episode_log import (
     EpisodeLogWriter,
     episode_keys,
     read_episode_log,
+    relocated_rows,
 )
 from transrl_sumo.evaluation.metrics import assign_training_seeds, summarise_policies
 from transrl_sumo.evaluation.plots import plot_policy_evolution, plot_ttt_distribution
@@ -150,8 +151,9 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
     """Run the evaluation and write its tables and plots; returns the episodes table.
 
     Every finished (policy, episode) row is appended to ``out_dir/episode_log.jsonl`` at once
-    (fsync'd): a re-run of the same evaluation (e.g. after an interruption) simulates only the
-    episodes missing there and gives the same table (:mod:`.episode_log`). A SUMO worker that
+    (fsync'd): a re-run of the same evaluation (e.g. after an interruption, also with the models
+    moved to another directory) simulates only the episodes missing there and gives the same
+    table (:mod:`.episode_log`). A SUMO worker that
     dies (killed, out of memory) restarts the workers, at most :data:`MAX_POOL_RESTARTS` times
     with one warning line each, and every finished episode is kept.
 
@@ -171,6 +173,8 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
     log_path = out_dir / EPISODE_LOG
     logged = read_episode_log(log_path)
     rows = {i: logged[key] for i, key in enumerate(keys) if key in logged}
+    rows |= relocated_rows(directory, config, tasks,
+                           (i for i in range(len(tasks)) if i not in rows), logged)
     todo = [i for i in range(len(tasks)) if i not in rows]
     if progress is not None and rows:
         progress(len(rows))

@@ -113,17 +113,25 @@ def plot_ttt_distribution(episodes: pd.DataFrame, path: Path | str, title: str,
 
 def plot_training_curves(curves: Mapping[str, pd.DataFrame], path: Path | str, title: str,
                          style: PlotStyle = DEFAULT_PLOT_STYLE) -> Path:
-    """TTT (veh·h) per training episode with its rolling mean, one colour per run.
+    """Training curves, one colour per run: per training episode the TTT in excess of UE on
+    the same demand seed (if any run has ``ue_ttt``), the raw TTT and the return, each with
+    its trailing moving average.
+
+    The random demand of each episode dominates its raw TTT; the excess over same-seed UE,
+    ``(ttt - ue_ttt) / 3600`` veh·h, removes most of it, so learning shows in the top panel
+    (:mod:`transrl_sumo.evaluation.curves`).
 
     Args:
         curves: run name -> DataFrame with ``episode``, ``ttt`` (veh·s) and optionally
-            ``return``; if any run has ``return``, a second panel shows it.
+            ``ue_ttt`` (veh·s) and ``return``; panels: the excess if any run has ``ue_ttt``,
+            TTT, and the return if any run has ``return``.
         path: PNG file to write.
         title: figure title.
-        style: size, resolution and ``rolling_window`` (episodes, trailing mean).
+        style: size, resolution and ``rolling_window`` (episodes, trailing mean; fewer at the
+            start).
 
     Returns:
-        ``path``. Raw values are drawn faint, the rolling mean solid.
+        ``path``. Raw values are drawn faint, the moving average solid.
     """
     if not curves:
         raise ValueError("no training curves given")
@@ -131,35 +139,51 @@ def plot_training_curves(curves: Mapping[str, pd.DataFrame], path: Path | str, t
         missing = [col for col in ("episode", "ttt") if col not in curve.columns]
         if missing:
             raise ValueError(f"training curve {name!r} lacks columns {missing}")
+    with_excess = any("ue_ttt" in curve.columns for curve in curves.values())
     with_return = any("return" in curve.columns for curve in curves.values())
-    panels = 2 if with_return else 1
+    shown = [*(["excess"] if with_excess else []), "ttt", *(["return"] if with_return else [])]
+    panels = len(shown)
     wide = 1.6 if len(curves) > 4 else 1.0  # room for the legend beside the panels
     figure = _new_figure(style.width_in * wide, style.height_in * (1 + 0.6 * (panels - 1)))
-    axes = figure.subplots(panels, 1, sharex=True, squeeze=False)[:, 0]
-    window = f"{style.rolling_window}-episode mean"
+    axes = dict(zip(shown, figure.subplots(panels, 1, sharex=True, squeeze=False)[:, 0],
+                    strict=True))
+    window = f"{style.rolling_window}-episode trailing mean"
     for index, (name, curve) in enumerate(curves.items()):
         color = f"C{index % 10}"
         dash = LINE_STYLES[(index // 10) % len(LINE_STYLES)]  # colours repeat: change the dash
         ordered = curve.sort_values("episode")
-        series = [("ttt", axes[0], 1.0 / SECONDS_PER_HOUR)]
+        series = {"ttt": ordered["ttt"].astype(float) / SECONDS_PER_HOUR}
+        if with_excess and "ue_ttt" in ordered.columns:
+            series["excess"] = (ordered["ttt"].astype(float)
+                                - ordered["ue_ttt"].astype(float)) / SECONDS_PER_HOUR
         if with_return and "return" in ordered.columns:
-            series.append(("return", axes[1], 1.0))
-        for column, ax, scale in series:
-            values = ordered[column].astype(float) * scale
+            series["return"] = ordered["return"].astype(float)
+        labelled = False
+        for panel in shown:
+            if panel not in series:
+                continue
+            values, ax = series[panel], axes[panel]
             rolling = values.rolling(style.rolling_window, min_periods=1).mean()
             ax.plot(ordered["episode"], values, color=color, alpha=0.25, linewidth=0.8)
             ax.plot(ordered["episode"], rolling, color=color, linewidth=1.8, linestyle=dash,
-                    label=f"{name} ({window})")
-    axes[0].set_ylabel("TTT (veh·h)")
+                    label=None if labelled else str(name))
+            labelled = True
+    if with_excess:
+        axes["excess"].axhline(0.0, color="0.4", linewidth=1.0)
+        axes["excess"].set_ylabel("TTT − TTT(UE, same seed)\n(veh·h)")
+    axes["ttt"].set_ylabel("TTT (veh·h)")
     if with_return:
-        axes[1].set_ylabel("Episode return")
-    axes[-1].set_xlabel("Training episode")
-    for ax in axes:
+        axes["return"].set_ylabel("Episode return\n(vehicles / N)")
+    list(axes.values())[-1].set_xlabel("Training episode (index)")
+    handles, labels = [], []
+    for ax in axes.values():
         ax.grid(alpha=0.3)
+        more = ax.get_legend_handles_labels()
+        handles += more[0]
+        labels += more[1]
     # beside the panels, not over the curves (a study has a dozen of them)
-    figure.legend(*axes[0].get_legend_handles_labels(), loc="outside right upper",
-                  fontsize="small")
-    figure.suptitle(title)
+    figure.legend(handles, labels, loc="outside right upper", fontsize="small")
+    figure.suptitle(f"{title}\nsolid: {window}; faint: per episode")
     return save_png(figure, path, style.dpi)
 
 
