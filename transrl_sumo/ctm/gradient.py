@@ -4,8 +4,10 @@ TTT (veh·s, :attr:`~transrl_sumo.ctm.loading.CTMResult.ttt`) depends on the dep
 and path, which are linear in the vehicles per OD and interval times the path ratios
 (:func:`~transrl_sumo.ctm.loading.departures_per_step`). :func:`ttt_gradient` returns
 dTTT/d(ratio) per OD, interval and path, dTTT/d(vehicles) per OD and interval and
-dTTT/d(departures) per step and path, exact for the piecewise-linear loading of
-:func:`~transrl_sumo.ctm.kernel.run_ctm` on the piece that contains the point.
+dTTT/d(departures) per step and path, exact (to rounding) for the loading of
+:func:`~transrl_sumo.ctm.kernel.run_ctm` on the piece that contains the point: the loading is
+continuous and piecewise smooth, with kinks where a min operator or a node-model decision
+switches branch; within a piece it is not linear (the FIFO shares ``n_s / T_c`` are rational).
 
 The step, as differentiated. With ``m`` the slots after the step's departures, ``T_c`` the
 total of cell c and ``y_c`` its outflow (within-link boundary ``min(S_up, R_down)``, or the
@@ -25,8 +27,7 @@ the node's inputs ``(D_ij, R_j)``; its Jacobian is then transposed. TTT =
 ``dt sum_r w_r (departed_r - arrived_r)`` (trapezoid weights) gives the arrivals' adjoint
 ``-dt (steps - k - 1/2)`` at step k and each departure's direct term ``+dt (steps - k - 1/2)``.
 
-Rules at the kinks (the loading is continuous and piecewise linear in its inputs; at a kink
-the derivative of one piece is returned):
+Rules at the kinks (at a kink the derivative of one piece is returned):
 
 * ``min(a, b)``: the branch the kernel computes, the first argument on a tie (``a <= b``);
   the same for the node model's comparisons (demand- vs supply-constrained, which constraint

@@ -1,0 +1,183 @@
+"""The exact TTT gradient of the CTM loading (``transrl_sumo/ctm/gradient.py``), checked
+against central finite differences of :func:`transrl_sumo.ctm.load` itself.
+
+The loading is piecewise smooth (rational in its inputs through the occupancy shares, with
+kinks at the min operators), so a central difference has an O(h^2) error on a smooth piece
+and a larger one where a kink lies within h (the turn-capacity point has one within 1e-4 of
+its first ratio: 4.5e-6 relative there at h = 1e-4, 1e-10 at h = 1e-5): with h = 1e-5
+(ratios) or 1e-4 (vehicles) the gradient agrees to 1e-6 relative at every point here. At a zero ratio or a zero demand the gradient is the right derivative:
+checked by a one-sided difference with Richardson extrapolation, ``2 D(h/2) - D(h)``.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from tests.conftest import TINY
+from transrl_sumo.ctm import CTMConfig, CTMNetwork, build_ctm, load
+from transrl_sumo.ctm.gradient import departure_matrix, ttt_gradient
+from transrl_sumo.ctm.loading import departures_per_step
+from transrl_sumo.demand import realise_demand
+from transrl_sumo.scenario import resolve_scenario
+from transrl_sumo.scenario.synthetic import synthetic_scenario as hand_scenario
+
+# A diverge whose branch 'a' ends in a 600 veh/h bottleneck 'a2' that spills back through 'a'
+# over the diverge (as in tests/test_ctm.py::test_fifo_at_a_blocked_diverge).
+SPILLBACK = [("in", "n0", "n1", 500.0, 25.0, 2, 1800.0), ("a", "n1", "n2", 250.0, 25.0, 1, 1800.0),
+             ("a2", "n2", "n4", 500.0, 25.0, 1, 600.0), ("b", "n1", "n3", 500.0, 25.0, 2, 1800.0),
+             ("b2", "n3", "n4", 500.0, 25.0, 2, 1800.0),
+             ("out", "n4", "n5", 500.0, 25.0, 3, 1800.0)]
+SPILLBACK_PATHS = [["in", "a", "a2", "out"], ["in", "b", "b2", "out"]]
+# A diverge and merge of two one-lane branches, 1500 veh/h in: free flow everywhere (unless a
+# turn capacity is added).
+DIVERGE = [("up", "a", "b", 2000.0, 25.0, 2, 1800.0), ("left", "b", "c", 1000.0, 25.0, 1, 1800.0),
+           ("right", "b", "c", 1000.0, 25.0, 1, 1800.0), ("d", "c", "e", 500.0, 25.0, 2, 1800.0)]
+DIVERGE_PATHS = [["up", "left", "d"], ["up", "right", "d"]]
+SPLITS = np.array([[0.5, 0.5], [0.45, 0.55], [0.6, 0.4], [0.3, 0.7]])
+
+
+@functools.cache
+def _case(name: str) -> tuple[CTMNetwork, np.ndarray, list[np.ndarray]]:
+    """(network, vehicles, ratios) of a named test point (ratios away from 0 and 1)."""
+    if name == "free-flow":
+        scenario = hand_scenario(DIVERGE, DIVERGE_PATHS, [1500.0] * 3, clearance=1800)
+        return build_ctm(scenario), np.array([[125.0, 110.0, 90.0]]), [SPLITS[:3].copy()]
+    if name == "turn-capacity":
+        scenario = replace(hand_scenario(DIVERGE, DIVERGE_PATHS, [1500.0] * 3, clearance=1800),
+                           movement_params={("up", "left"): 450.0})
+        return build_ctm(scenario), np.array([[125.0, 110.0, 90.0]]), [SPLITS[:3].copy()]
+    if name == "spillback":
+        scenario = hand_scenario(SPILLBACK, SPILLBACK_PATHS, [2400.0] * 4, clearance=3600)
+        return build_ctm(scenario), np.array([[200.0, 180.0, 220.0, 150.0]]), [SPLITS.copy()]
+    rng = np.random.default_rng(3)
+    if name == "tiny-crash":
+        scenario = resolve_scenario(TINY)
+        network = build_ctm(scenario, CTMConfig(incidents=("crash",)))
+    else:  # a bundled network: corridor (two ODs, merges) or two-route
+        scenario = resolve_scenario(name)
+        network = build_ctm(scenario)
+    vehicles = realise_demand(scenario, 0.0, None).counts.astype(float)
+    ratios = [rng.dirichlet(np.full(od.n_paths, 3.0), size=scenario.timing.intervals)
+              for od in scenario.ods]
+    return network, vehicles, ratios
+
+
+def _ttt(network, vehicles, ratios) -> float:
+    return load(network, vehicles, ratios).ttt
+
+
+def _shifted(ratios: list[np.ndarray], od: int, i: int, p: int, h: float) -> list[np.ndarray]:
+    out = [r.copy() for r in ratios]
+    out[od][i, p] += h
+    return out
+
+
+def _shifted_vehicles(vehicles: np.ndarray, od: int, i: int, h: float) -> np.ndarray:
+    out = vehicles.copy()
+    out[od, i] += h
+    return out
+
+
+@pytest.mark.parametrize("name", ["free-flow", "turn-capacity", "spillback", "tiny-crash",
+                                  "two-route", "corridor"])
+def test_forward_equals_the_loading(name: str) -> None:
+    network, vehicles, ratios = _case(name)
+    expected = load(network, vehicles, ratios).ttt
+    assert ttt_gradient(network, vehicles, ratios).ttt == pytest.approx(expected, rel=1e-9,
+                                                                        abs=1e-9)
+
+
+def test_free_flow_gradient_is_the_path_travel_time() -> None:
+    """No queue: every vehicle takes its free-flow time in the CTM, 2000 / 25 + 1000 / 25 +
+    500 / 25 = 140 s on either path (one cell per 5-s step), so dTTT / d vehicles = 140 s and
+    dTTT / d ratio = 140 s x the interval's vehicles."""
+    network, vehicles, ratios = _case("free-flow")
+    gradient = ttt_gradient(network, vehicles, ratios)
+    np.testing.assert_allclose(gradient.vehicles, 140.0, rtol=1e-12)
+    np.testing.assert_allclose(gradient.ratios[0], 140.0 * vehicles[0][:, None] * np.ones((1, 2)),
+                               rtol=1e-12)
+
+
+def test_the_spillback_case_spills_back_over_the_diverge() -> None:
+    """At the test point, the queue of 'a2' (600 veh/h = 0.833 veh per 5-s step) fills 'a'
+    and holds back 'b' at the diverge (FIFO): in 150-310 s both branches enter at the same
+    rate, falling towards 0.833 veh per step, although the 50:50 demand is 1.667 each and 'b'
+    has two free lanes."""
+    network, vehicles, ratios = _case("spillback")
+    result = load(network, vehicles, ratios)
+    a, b = network.link_ids.index("a"), network.link_ids.index("b")
+    flow_a, flow_b = np.diff(result.entered[:, a]), np.diff(result.entered[:, b])
+    window = slice(30, 62)
+    assert flow_a[window].max() < 1.2 and flow_a[61] == pytest.approx(600 / 3600 * 5, rel=2e-3)
+    np.testing.assert_allclose(flow_b[window], flow_a[window], rtol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["free-flow", "turn-capacity", "spillback", "tiny-crash",
+                                  "corridor"])
+def test_gradient_equals_central_differences(name: str) -> None:
+    network, vehicles, ratios = _case(name)
+    gradient = ttt_gradient(network, vehicles, ratios)
+    h = 1e-5
+    for od in range(len(ratios)):
+        intervals, n_paths = ratios[od].shape
+        for i in range(0, intervals, max(1, intervals // 3)):
+            for p in range(n_paths):
+                fd = (_ttt(network, vehicles, _shifted(ratios, od, i, p, h))
+                      - _ttt(network, vehicles, _shifted(ratios, od, i, p, -h))) / (2 * h)
+                assert gradient.ratios[od][i, p] == pytest.approx(fd, rel=1e-6), (od, i, p)
+            fd = (_ttt(network, _shifted_vehicles(vehicles, od, i, 1e-4), ratios)
+                  - _ttt(network, _shifted_vehicles(vehicles, od, i, -1e-4), ratios)) / 2e-4
+            assert gradient.vehicles[od, i] == pytest.approx(fd, rel=1e-6), (od, i)
+
+
+def test_at_a_zero_ratio_and_a_zero_demand_the_gradient_is_the_right_derivative() -> None:
+    """Spillback case with interval 2 all on path 0 and no demand in interval 3: the gradient
+    of the unused path's ratio and of the empty interval's vehicles is that of the first
+    vehicles put there (right derivative), not 0."""
+    network, _, _ = _case("spillback")
+    vehicles = np.array([[200.0, 180.0, 220.0, 0.0]])
+    ratios = [SPLITS.copy()]
+    ratios[0][2] = [1.0, 0.0]
+    gradient = ttt_gradient(network, vehicles, ratios)
+    base = _ttt(network, vehicles, ratios)
+
+    def richardson(f, h: float) -> float:
+        d1, d2 = (f(h) - base) / h, (f(h / 2) - base) / (h / 2)
+        return 2 * d2 - d1
+
+    right = richardson(lambda h: _ttt(network, vehicles, _shifted(ratios, 0, 2, 1, h)), 1e-4)
+    assert gradient.ratios[0][2, 1] > 1e5
+    assert gradient.ratios[0][2, 1] == pytest.approx(right, rel=1e-7)
+    right = richardson(lambda h: _ttt(network, _shifted_vehicles(vehicles, 0, 3, h), ratios),
+                       1e-3)
+    assert gradient.vehicles[0, 3] > 0
+    assert gradient.vehicles[0, 3] == pytest.approx(right, rel=1e-7)
+
+
+def test_checkpoint_interval_does_not_change_the_gradient() -> None:
+    """K = 1 (every state stored), K = 7 and K = all steps (one segment) give the same bits."""
+    network, vehicles, ratios = _case("spillback")
+    every = ttt_gradient(network, vehicles, ratios, checkpoint_every=1)
+    default = ttt_gradient(network, vehicles, ratios)
+    assert default.checkpoint_every == 31  # ceil(sqrt(960 steps to the cut-off))
+    for k in (7, 10**6):
+        other = ttt_gradient(network, vehicles, ratios, checkpoint_every=k)
+        assert other.ttt == every.ttt
+        np.testing.assert_array_equal(other.departures, every.departures)
+    np.testing.assert_array_equal(default.departures, every.departures)
+    with pytest.raises(ValueError, match="checkpoint_every must be at least 1, got 0"):
+        ttt_gradient(network, vehicles, ratios, checkpoint_every=0)
+
+
+def test_departure_matrix_is_the_map_of_departures_per_step() -> None:
+    network, vehicles, ratios = _case("tiny-crash")
+    departures = departures_per_step(network, vehicles, ratios)
+    matrix = departure_matrix(network)
+    for g in range(network.n_paths):
+        od, p = network.path_od[g], network.path_index[g]
+        np.testing.assert_allclose(departures[:, g], matrix @ (vehicles[od] * ratios[od][:, p]),
+                                   rtol=1e-12, atol=1e-12)
