@@ -5,8 +5,10 @@ The loading is piecewise smooth (rational in its inputs through the occupancy sh
 kinks at the min operators), so a central difference has an O(h^2) error on a smooth piece
 and a larger one where a kink lies within h (the turn-capacity point has one within 1e-4 of
 its first ratio: 4.5e-6 relative there at h = 1e-4, 1e-10 at h = 1e-5): with h = 1e-5
-(ratios) or 1e-4 (vehicles) the gradient agrees to 1e-6 relative at every point here. At a zero ratio or a zero demand the gradient is the right derivative:
-checked by a one-sided difference with Richardson extrapolation, ``2 D(h/2) - D(h)``.
+(ratios) or 1e-4 (vehicles) the gradient agrees to 1e-6 relative at every point here. At a
+zero ratio or a zero demand the gradient is the right derivative: checked by a one-sided
+difference with Richardson extrapolation, ``2 D(h/2) - D(h)``. A torch re-implementation
+(``tests/ctm_torch_reference.py``) checks the adjoint against autograd to 1e-9.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import pytest
 
 from tests.conftest import TINY
 from transrl_sumo.ctm import CTMConfig, CTMNetwork, build_ctm, load
-from transrl_sumo.ctm.gradient import departure_matrix, ttt_gradient
+from transrl_sumo.ctm.gradient import default_checkpoint_every, departure_matrix, ttt_gradient
 from transrl_sumo.ctm.loading import departures_per_step
 from transrl_sumo.demand import realise_demand
 from transrl_sumo.scenario import resolve_scenario
@@ -159,12 +161,15 @@ def test_at_a_zero_ratio_and_a_zero_demand_the_gradient_is_the_right_derivative(
 
 
 def test_checkpoint_interval_does_not_change_the_gradient() -> None:
-    """K = 1 (every state stored), K = 7 and K = all steps (one segment) give the same bits."""
+    """K = 1 (every state stored), K = 7, 31 and K = all steps (one segment) give the same
+    bits."""
     network, vehicles, ratios = _case("spillback")
     every = ttt_gradient(network, vehicles, ratios, checkpoint_every=1)
     default = ttt_gradient(network, vehicles, ratios)
-    assert default.checkpoint_every == 31  # ceil(sqrt(960 steps to the cut-off))
-    for k in (7, 10**6):
+    assert default.checkpoint_every == 1  # 961 states of a few dozen slots: far below 1 GiB
+    assert default_checkpoint_every(960, 36) == 1
+    assert default_checkpoint_every(960, 2**20) == 31  # 7.5 GiB of states: ceil(sqrt(960))
+    for k in (7, 31, 10**6):
         other = ttt_gradient(network, vehicles, ratios, checkpoint_every=k)
         assert other.ttt == every.ttt
         np.testing.assert_array_equal(other.departures, every.departures)
@@ -181,3 +186,23 @@ def test_departure_matrix_is_the_map_of_departures_per_step() -> None:
         od, p = network.path_od[g], network.path_index[g]
         np.testing.assert_allclose(departures[:, g], matrix @ (vehicles[od] * ratios[od][:, p]),
                                    rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["turn-capacity", "spillback", "tiny-crash"])
+def test_adjoint_equals_autograd_of_the_torch_reference(name: str) -> None:
+    """The step-by-step torch re-implementation (``tests/ctm_torch_reference.py``) has the
+    loading's TTT to 1e-9, and its autograd gradient equals the compiled adjoint to 1e-9.
+    (It is slow: "free-flow" and "two-route" pass too, in 30 s and 65 s on a contended
+    machine, and are left out of the suite.)"""
+    from tests.ctm_torch_reference import ttt_torch
+
+    network, vehicles, ratios = _case(name)
+    ttt, v, r = ttt_torch(network, vehicles, ratios)
+    assert float(ttt) == pytest.approx(load(network, vehicles, ratios).ttt, rel=1e-9)
+    ttt.backward()
+    gradient = ttt_gradient(network, vehicles, ratios)
+    np.testing.assert_allclose(gradient.vehicles, v.grad.numpy(), rtol=1e-9)
+    for od in range(len(ratios)):
+        scale = np.abs(gradient.ratios[od]).max()
+        np.testing.assert_allclose(gradient.ratios[od], r[od].grad.numpy(), rtol=1e-9,
+                                   atol=1e-9 * scale)

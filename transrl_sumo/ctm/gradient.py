@@ -43,23 +43,28 @@ Rules at the kinks (at a kink the derivative of one piece is returned):
   vehicle takes stays out of the node's constraints (the FIFO blocking of a jammed turn by
   an infinitesimal share is a discontinuity, not a kink: not differentiated).
 
+Compiled with numba (``error_model="numpy"``, as the kernel: every division is guarded), the
+helpers of one step inlined into the two passes.
+
 Memory (checkpointing): the forward pass keeps the slot state of every K-th step
-(``checkpoint_every``, default ``ceil(sqrt(steps))``); the backward pass recomputes each segment
-of K steps forward from its checkpoint, keeps those K states and runs back through them. Memory
-is ``(steps / K + K) x slots`` float64 plus the (steps + 1, paths) arrivals the TTT needs, work
-about two forward passes plus one reverse pass. K = 1 stores every state; the gradient does not
-depend on K (the recomputation is deterministic).
+(``checkpoint_every``); the backward pass recomputes each segment of K steps forward from its
+checkpoint, keeps those K states and runs back through them. Memory is ``(steps / K + K) x
+slots`` float64 plus the (steps + 1, paths) arrivals the TTT needs; work is one forward pass,
+the recomputation ((K - 1) / K of one more) and one reverse pass. Default
+(:func:`default_checkpoint_every`): K = 1 (every state stored, nothing recomputed) while all
+states fit in :data:`STATE_BYTES` (1 GiB), else K = ``ceil(sqrt(steps))``. The gradient does not
+depend on K (the recomputation is deterministic: the same bits).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from transrl_sumo.ctm.kernel import CTMArrays
 from transrl_sumo.ctm.loading import departures_per_step
 from transrl_sumo.ctm.network import CTMNetwork, check_network_memory, cutoff_steps, demand_steps
 from transrl_sumo.ctm.node_model import EPS, node_flows_block
@@ -94,15 +99,38 @@ def departure_matrix(network: CTMNetwork) -> np.ndarray:
     ``M @ per_interval`` (vehicles of its OD per interval times its ratio)."""
     timing = network.scenario.timing
     dt = network.config.dt
-    steps = demand_steps(timing, dt)
-    knots = np.arange(timing.intervals + 1) * timing.interval
-    grid = np.minimum(np.arange(steps + 1) * dt, timing.horizon)
+    return _departure_matrix(timing.intervals, float(timing.interval), float(timing.horizon),
+                             float(dt), demand_steps(timing, dt)).copy()
+
+
+@functools.lru_cache(maxsize=16)
+def _departure_matrix(intervals: int, interval: float, horizon: float, dt: float,
+                      steps: int) -> np.ndarray:
+    """:func:`departure_matrix` of a timing (s) and step (s), computed once per timing."""
+    knots = np.arange(intervals + 1) * interval
+    grid = np.minimum(np.arange(steps + 1) * dt, horizon)
     # cumulative = L @ per_interval, L (intervals + 1, intervals): row r sums the first r
-    lower = np.tril(np.ones((timing.intervals + 1, timing.intervals)), k=-1)
+    lower = np.tril(np.ones((intervals + 1, intervals)), k=-1)
     # np.interp is linear in the values at the knots: apply it to unit vectors
-    at_grid = np.stack([np.interp(grid, knots, unit) for unit in np.eye(timing.intervals + 1)],
-                       axis=1)
-    return np.diff(at_grid @ lower, axis=0)
+    at_grid = np.stack([np.interp(grid, knots, unit) for unit in np.eye(intervals + 1)], axis=1)
+    matrix = np.diff(at_grid @ lower, axis=0)
+    matrix.flags.writeable = False
+    return matrix
+
+
+#: Memory, bytes, up to which the backward pass stores the state of every step (K = 1: no
+#: recomputation); above it the states of every K-th step, K = ceil(sqrt(steps)).
+STATE_BYTES = 2**30
+
+
+def default_checkpoint_every(n_steps: int, n_slots: int) -> int:
+    """K for a loading of ``n_steps`` steps over ``n_slots`` slots: 1 if ``n_steps + 1``
+    slot states of float64 fit in :data:`STATE_BYTES`, else ``ceil(sqrt(n_steps))`` (memory
+    ``(steps / K + K) x slots`` values, about ``2 sqrt(steps)`` states, for one more forward
+    pass of work)."""
+    if (n_steps + 1) * n_slots * 8 <= STATE_BYTES:
+        return 1
+    return max(1, math.ceil(math.sqrt(n_steps)))
 
 
 def ttt_gradient(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndarray],
@@ -125,7 +153,7 @@ def ttt_gradient(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndar
     departures = departures_per_step(network, vehicles, ratios)
     n_steps = cutoff_steps(network.scenario.timing, dt)
     if checkpoint_every is None:
-        checkpoint_every = max(1, math.ceil(math.sqrt(n_steps)))
+        checkpoint_every = default_checkpoint_every(n_steps, network.n_slots)
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint_every must be at least 1, got {checkpoint_every}")
     arrays = network.arrays  # every path keeps its slots: a zero ratio has a gradient too
@@ -137,7 +165,10 @@ def ttt_gradient(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndar
     in_system = departed[:rows] - arrived[:rows].sum(axis=1)
     ttt = float(dt * (in_system[:-1] + in_system[1:]).sum() / 2.0)
     d_departures = _backward(arrays, departures, steps, checkpoints, checkpoint_every, dt)
-    per_interval = departure_matrix(network).T @ d_departures  # (intervals, P)
+    timing = network.scenario.timing
+    matrix = _departure_matrix(timing.intervals, float(timing.interval), float(timing.horizon),
+                               float(dt), demand_steps(timing, dt))
+    per_interval = matrix.T @ d_departures  # (intervals, P)
     d_ratios = []
     d_vehicles = np.zeros_like(vehicles)
     for od in range(len(network.scenario.ods)):
@@ -155,7 +186,7 @@ def ttt_gradient(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndar
 # --- compiled passes -----------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _node_sizes(arrays):
     """Largest n_in, n_out over the nodes (at least 1)."""
     in_ptr, out_ptr = arrays.nodes.in_ptr, arrays.nodes.out_ptr
@@ -166,7 +197,7 @@ def _node_sizes(arrays):
     return max_in, max_out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cell_of_slot(arrays):
     ptr = arrays.slots.cell_ptr
     out = np.empty(arrays.slots.path.shape[0], dtype=np.int64)
@@ -176,7 +207,7 @@ def _cell_of_slot(arrays):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _set_capacity(arrays, step, capacity):
     """Cell capacities of ``step`` (incidents), as the kernel sets them."""
     cell_capacity = arrays.cells.capacity
@@ -187,7 +218,7 @@ def _set_capacity(arrays, step, capacity):
             capacity[c] = cell_capacity[c] * factor
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _totals_and_rates(arrays, n, capacity, total, sending, receiving):
     """Totals (slots summed in path order, as the kernel), sending and receiving; returns the
     occupancy summed over cells."""
@@ -207,7 +238,7 @@ def _totals_and_rates(arrays, n, capacity, total, sending, receiving):
     return occupied
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _node_inputs(arrays, k, n, total, sending, receiving, sending_buf, priority_buf,
                  turning_buf, receiving_buf, from_cell):
     """The kernel's node inputs at node k; ``from_cell[jj]``: the receiving is the outgoing
@@ -248,7 +279,7 @@ def _node_inputs(arrays, k, n, total, sending, receiving, sending_buf, priority_
     return any_demand
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _node_values(arrays, k, n_in, n_out, sending_buf, turning_buf, priority_buf, receiving_buf,
                  flows_buf, demand_buf, supply_buf, active_buf, movement_buf):
     """The kernel's node flows (same calls, same arithmetic)."""
@@ -270,7 +301,7 @@ def _node_values(arrays, k, n_in, n_out, sending_buf, turning_buf, priority_buf,
                          flows_buf, demand_buf, supply_buf, active_buf, None)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _advance(arrays, n, step, departures, capacity, total, sending, receiving, share_down,
              flows_down, node_outflow, node_inflow, node_out_of, node_into, arrivals, bufs):
     """One step of the kernel on the slot state ``n`` (in place), without counts; adds the
@@ -356,7 +387,7 @@ def _advance(arrays, n, step, departures, capacity, total, sending, receiving, s
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _work(arrays, n_paths):
     """Work arrays shared by the forward and backward passes."""
     n_cells = arrays.cells.send.shape[0]
@@ -372,7 +403,7 @@ def _work(arrays, n_paths):
             np.zeros(n_cells, dtype=np.bool_), bufs)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _forward(arrays, departures, n_steps, every):
     """Run the loading; returns cumulative arrivals (n_steps + 1, P), the simulated steps and
     the slot state at the start of steps 0, K, 2K, ... (before the step's departures)."""
@@ -400,8 +431,8 @@ def _forward(arrays, departures, n_steps, every):
     return arrived, step, checkpoints
 
 
-@njit(cache=True)
-def _node_tangent(arrays, k, n_in, n_out, sending, turning, priority, receiving, flows, demand,
+@njit(cache=True, error_model="numpy", inline="always")
+def _node_tangent(n_in, n_out, sending, turning, priority, receiving, flows, demand,
                   supply, active, movement, capped, empty_seed, dbeta, dsupply, dweight, dbest,
                   dq):
     """:func:`~transrl_sumo.ctm.node_model.node_flows_block` (same values, same branches) with
@@ -518,7 +549,7 @@ def _node_tangent(arrays, k, n_in, n_out, sending, turning, priority, receiving,
                                           + q * dbeta[i, j, x])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _reverse_step(arrays, step, m, lam_next, arrival_adjoint, lam, capacity, total, sending,
                   receiving, g_slot, has_flow, gbar, tbar, sbar, rbar, node_store, bufs,
                   tangent_bufs, cell_of_slot):
@@ -581,7 +612,7 @@ def _reverse_step(arrays, step, m, lam_next, arrival_adjoint, lam, capacity, tot
                 for ii in range(n_in):
                     for jj in range(n_out):
                         movement_buf[ii, jj] = mov.capacity[m0 + ii * n_out + jj]
-            _node_tangent(arrays, k, n_in, n_out, sending_buf, turning_buf, priority_buf,
+            _node_tangent(n_in, n_out, sending_buf, turning_buf, priority_buf,
                           receiving_buf, flows_buf, demand_buf, supply_buf, active_buf,
                           movement_buf, capped, empty_seed, dbeta, dsupply, dweight, dbest, dq)
             for ii in range(n_in):
@@ -672,7 +703,7 @@ def _reverse_step(arrays, step, m, lam_next, arrival_adjoint, lam, capacity, tot
         lam[i] += tbar[cell_of_slot[i]]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _node_store(arrays):
     """Offsets and per-step storage of the node Jacobians and inputs."""
     nodes = arrays.nodes
@@ -691,7 +722,7 @@ def _node_store(arrays):
             np.zeros(n_in_all, dtype=np.bool_))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _backward(arrays, departures, steps, checkpoints, every, dt):
     """dTTT / d departures (rows, P): reverse over the simulated steps, each segment of
     ``every`` steps recomputed forward from its checkpoint."""
@@ -717,13 +748,14 @@ def _backward(arrays, departures, steps, checkpoints, every, dt):
     lam_next = np.zeros(n_slots)
     lam = np.zeros(n_slots)
     segment = np.zeros((every, n_slots))  # slots after each step's departures
+    n = np.zeros(n_slots)
     arrivals = np.zeros(n_paths)
     arrival_adjoint = np.zeros(n_paths)
     n_segments = (steps + every - 1) // every
     for seg in range(n_segments - 1, -1, -1):
         start = seg * every
         stop = min(start + every, steps)
-        n = checkpoints[seg].copy()
+        n[:] = checkpoints[seg]
         for step in range(start, stop):
             # the state after the step's departures, then the step itself
             segment[step - start] = n
@@ -732,9 +764,10 @@ def _backward(arrays, departures, steps, checkpoints, every, dt):
                     d = departures[step, p]
                     if d > 0.0:
                         segment[step - start, queue_slot[p]] += d
-            _advance(arrays, n, step, departures, capacity, total, sending, receiving,
-                     share_down, flows_down, node_outflow, node_inflow, node_out_of, node_into,
-                     arrivals, bufs)
+            if step < stop - 1:  # the segment's last state after its step is not needed
+                _advance(arrays, n, step, departures, capacity, total, sending, receiving,
+                         share_down, flows_down, node_outflow, node_inflow, node_out_of,
+                         node_into, arrivals, bufs)
         for step in range(stop - 1, start - 1, -1):
             weight = dt * (steps - step - 0.5)  # dt sum_{r > step} w_r
             for p in range(n_paths):
