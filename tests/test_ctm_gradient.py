@@ -55,6 +55,12 @@ def _case(name: str) -> tuple[CTMNetwork, np.ndarray, list[np.ndarray]]:
     if name == "spillback":
         scenario = hand_scenario(SPILLBACK, SPILLBACK_PATHS, [2400.0] * 4, clearance=3600)
         return build_ctm(scenario), np.array([[200.0, 180.0, 220.0, 150.0]]), [SPLITS.copy()]
+    if name == "capacity-drop":  # the spillback case, 'a2' discharging 540 veh/h from a queue
+        scenario = hand_scenario(SPILLBACK, SPILLBACK_PATHS, [2400.0] * 4, clearance=3600)
+        params = dict(scenario.link_params)
+        params["a2"] = replace(params["a2"], discharge_capacity=540.0)
+        network = build_ctm(replace(scenario, link_params=params))
+        return network, np.array([[200.0, 180.0, 220.0, 150.0]]), [SPLITS.copy()]
     rng = np.random.default_rng(3)
     if name == "tiny-crash":
         scenario = resolve_scenario(TINY)
@@ -84,8 +90,8 @@ def _shifted_vehicles(vehicles: np.ndarray, od: int, i: int, h: float) -> np.nda
     return out
 
 
-@pytest.mark.parametrize("name", ["free-flow", "turn-capacity", "spillback", "tiny-crash",
-                                  "two-route", "corridor"])
+@pytest.mark.parametrize("name", ["free-flow", "turn-capacity", "spillback", "capacity-drop",
+                                  "tiny-crash", "two-route", "corridor"])
 def test_forward_equals_the_loading(name: str) -> None:
     network, vehicles, ratios = _case(name)
     expected = load(network, vehicles, ratios).ttt
@@ -134,6 +140,42 @@ def test_gradient_equals_central_differences(name: str) -> None:
             fd = (_ttt(network, _shifted_vehicles(vehicles, od, i, 1e-4), ratios)
                   - _ttt(network, _shifted_vehicles(vehicles, od, i, -1e-4), ratios)) / 2e-4
             assert gradient.vehicles[od, i] == pytest.approx(fd, rel=1e-6), (od, i)
+
+
+def test_the_capacity_drop_binds_in_its_case() -> None:
+    """With the drop, 'a2' is entered at 540 veh/h (0.75 veh per step) while 'a' is queued, so
+    the TTT is higher than without it."""
+    network, vehicles, ratios = _case("capacity-drop")
+    result = load(network, vehicles, ratios)
+    a2 = network.link_ids.index("a2")
+    np.testing.assert_allclose(np.diff(result.entered[:, a2])[60:120], 540 / 3600 * 5,
+                               rtol=1e-9)
+    plain = load(*_case("spillback"))
+    assert result.ttt > plain.ttt + 1000.0
+
+
+def test_with_a_capacity_drop_the_gradient_is_a_one_sided_derivative() -> None:
+    """The drop switches on when an upstream cell exceeds critical occupancy: a jump, not a
+    kink, and the queue holds the last cell of 'a' at that threshold, so the point lies on
+    switches. The loading then has a jump at the point for ratio (0, 0) (the right difference
+    grows as 1 / h: TTT jumps by 389 veh·s) and a kink for ratio (3, 0); the gradient is the derivative
+    of the piece the kernel's branches pick: it equals a one-sided difference (h = 1e-7)
+    there, and the central one where the point is inside a piece (ratio (1, 1))."""
+    network, vehicles, ratios = _case("capacity-drop")
+    gradient = ttt_gradient(network, vehicles, ratios)
+    base = _ttt(network, vehicles, ratios)
+    h = 1e-7
+    sides = {}
+    for i, p in [(0, 0), (1, 1), (3, 0)]:
+        right = (_ttt(network, vehicles, _shifted(ratios, 0, i, p, h)) - base) / h
+        left = (base - _ttt(network, vehicles, _shifted(ratios, 0, i, p, -h))) / h
+        sides[i, p] = (left, right)
+        g = gradient.ratios[0][i, p]
+        assert min(abs(g - left), abs(g - right)) < 1e-6 * abs(g), (i, p, g, left, right)
+    left, right = sides[0, 0]
+    assert (right - left) * h == pytest.approx(389.0, rel=0.02)  # the jump, veh·s
+    left, right = sides[3, 0]
+    assert right - left == pytest.approx(965.0, rel=0.01)  # the kink, veh·s per unit ratio
 
 
 def test_at_a_zero_ratio_and_a_zero_demand_the_gradient_is_the_right_derivative() -> None:

@@ -31,7 +31,12 @@ Rules at the kinks (at a kink the derivative of one piece is returned):
 
 * ``min(a, b)``: the branch the kernel computes, the first argument on a tie (``a <= b``);
   the same for the node model's comparisons (demand- vs supply-constrained, which constraint
-  binds) and for the capacity drop (an upstream cell above critical occupancy).
+  binds).
+* The capacity drop (a link's discharge applies while an upstream cell is above critical
+  occupancy) is a switch of the kernel's state, held as the kernel decides it: the loading
+  is discontinuous there, and a standing queue holds its cell at the threshold, so a point
+  with a drop often lies on switches; the gradient is then a one-sided derivative (tested:
+  on such a point one ratio's TTT jumps by 389 veh·s to one side).
 * The number of simulated steps (the loading stops once the network is empty after the last
   departure) is held fixed; the clip of a slot at 0 (a rounding guard) is the identity.
 * Empty cells (a cell whose outflow the kernel skips: no flow above ``EPS``) take the limit of
