@@ -158,9 +158,9 @@ def test_with_a_capacity_drop_the_gradient_is_a_one_sided_derivative() -> None:
     """The drop switches on when an upstream cell exceeds critical occupancy: a jump, not a
     kink, and the queue holds the last cell of 'a' at that threshold, so the point lies on
     switches. The loading then has a jump at the point for ratio (0, 0) (the right difference
-    grows as 1 / h: TTT jumps by 389 veh·s) and a kink for ratio (3, 0); the gradient is the derivative
-    of the piece the kernel's branches pick: it equals a one-sided difference (h = 1e-7)
-    there, and the central one where the point is inside a piece (ratio (1, 1))."""
+    grows as 1 / h: TTT jumps by 389 veh·s) and a kink for ratio (3, 0); the gradient is the
+    derivative of the piece the kernel's branches pick: it equals a one-sided difference
+    (h = 1e-7) there, and the central one where the point is inside a piece (ratio (1, 1))."""
     network, vehicles, ratios = _case("capacity-drop")
     gradient = ttt_gradient(network, vehicles, ratios)
     base = _ttt(network, vehicles, ratios)
