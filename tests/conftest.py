@@ -21,6 +21,19 @@ def worker_pids() -> list[int]:
     return [int(p) for p in pids if parent(p) in servers]
 
 
+#: The longest test files (seconds on a quiet 2-core machine, 2026-12-22: 161, 114, 50, 11 +
+#: ~90 s of numba compilation on a fresh clone), collected first so that pytest-xdist's
+#: ``--dist loadfile`` starts them at once and its two processes finish together.
+LONG_FILES = ("test_reproduce_smoke.py", "test_evaluate_reproduce.py", "test_ctm_gradient.py",
+              "test_transrl.py")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Long files first (:data:`LONG_FILES`), otherwise the collection order."""
+    rank = {name: i for i, name in enumerate(LONG_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FILES)))
+
+
 @pytest.fixture(autouse=True, scope="session")
 def _isolated_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
     """Build networks into a per-run cache, never the user's."""
