@@ -291,8 +291,12 @@ def test_small_budget_meets_the_half_width_rule_and_the_wall_time_targets() -> N
     assert load["runs"] == 9 + 8 + 8  # beta 0.1: 2 + 2 sweep + fallback + 4; else 2 + 1 + 1 + 4
     assert estimated_hours(small, "two-route", 1.35) <= 2.0
     corridor = sumo_workload(small, "corridor")
-    # shared: ue, so-sumo, 2 x SAC, 2 x PPO; per draw: pre-dso, dso, 2 x TransRL, fallback
+    # shared: ue, so-sumo, 2 x SAC, 2 x PPO; per draw: pre-dso, dso, 2 x TransRL with the
+    # checked teacher, TransRL with the paper's
     assert corridor["evaluation"] == (6 + 3 * 5) * 40 / 2
+    # teacher episodes by hand: 9 TransRL runs x (6 imitation + 4 rollouts) = 90, and 3 draws
+    # x 2 candidates x 6 check episodes (the check is cached across the two training seeds)
+    assert corridor["teacher"] == 90 + 3 * 2 * 6
     assert estimated_hours(small, "corridor", 12.0) <= 3.0
 
 
@@ -313,3 +317,25 @@ def test_models_of_one_run_get_distinct_readable_names(tmp_path: Path) -> None:
     named = distinct_model_names(episodes)
     assert named["policy"].tolist() == ["ue", "tr #0 [model.zip]", "tr #500",
                                         "tr #0 [initial_model.zip]"]
+
+
+def test_the_corridor_study_trains_the_checked_teacher_and_the_papers() -> None:
+    """No simulation: on the corridor every default TransRL run has the checked teacher
+    (both training seeds, every draw), the paper's pre-DSO teacher runs beside it with the
+    first seed, and there is no fallback run; two-route keeps the paper's teacher and its
+    fallback run."""
+    from transrl_sumo.reproduce import BUDGETS, CHECKED_TEACHER, plan_runs
+
+    small = BUDGETS["small"]
+    runs = plan_runs(small, "corridor", 0.1, Path("."))
+    transrl = [(run.draw, run.config.teacher_policy, run.config.seed) for run in runs
+               if run.config.algo == "transrl"]
+    assert transrl == [(d, teacher, seed) for d in (0, 1, 2)
+                       for teacher, seed in ((CHECKED_TEACHER, 0), (CHECKED_TEACHER, 500),
+                                             ("pre-dso", 0))]
+    assert all(run.config.fallback_distance is None for run in runs)
+    assert {run.family for run in runs if run.config.teacher_policy == "pre-dso"
+            and run.config.algo == "transrl"} == {"transrl(sigma=0.01)"}
+    two_route = plan_runs(small, "two-route", 0.1, Path("."))
+    assert {run.config.teacher_policy for run in two_route} == {"pre-dso"}
+    assert sum(run.config.fallback_distance is not None for run in two_route) == 1

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,7 @@ from transrl_sumo.rl.warm_start import (
     prepare_teacher,
     start_from_teacher,
     sumo_episode_counts,
-    teacher_model_policy,
+    teacher_model_policies,
     warm_start,
 )
 from transrl_sumo.scenario.registry import resolve_scenario
@@ -66,16 +67,24 @@ def test_sumo_episode_counts_by_hand() -> None:
     # imitation 2 + 4; teacher rollouts 4 -> 6 (whole rounds of 3 workers); warm-up: 2 x 4
     # steps = 3 vector steps of 3 workers, all in the first round: its 3 episodes
     assert sumo_episode_counts(transrl, AlgorithmChoice("transrl", off_policy=hp), 4, 9) == {
-        "training": 9, "warmup": 3, "warmup_actions": "teacher", "imitation": 6,
+        "training": 9, "warmup": 3, "warmup_actions": "teacher", "teacher_check": 0, "imitation": 6,
         "teacher_rollouts": 6, "total": 21}
     assert sumo_episode_counts(TrainConfig(algo="sac", n_envs=2),
                                AlgorithmChoice("sac", off_policy=hp), 12, 50) == {
-        "training": 50, "warmup": 2, "warmup_actions": "uniform", "imitation": 0,
+        "training": 50, "warmup": 2, "warmup_actions": "uniform", "teacher_check": 0,
+        "imitation": 0,
         "teacher_rollouts": 0, "total": 50}
     assert sumo_episode_counts(TrainConfig(algo="ppo", n_envs=1, warm_start="on"),
                                AlgorithmChoice("ppo"), 12, 8) == {
-        "training": 8, "warmup": 0, "warmup_actions": "none", "imitation": 6,
+        "training": 8, "warmup": 0, "warmup_actions": "none", "teacher_check": 0, "imitation": 6,
         "teacher_rollouts": 0, "total": 14}
+
+    # a checked teacher: 6 check episodes per candidate before the imitation
+    checked = replace(transrl, teacher_policy="best-of:pre-dso,ue,so-sumo")
+    counts = sumo_episode_counts(checked, AlgorithmChoice("transrl", off_policy=hp), 4, 9)
+    assert (counts["teacher_check"], counts["total"]) == (18, 39)
+    assert sumo_episode_counts(replace(checked, algo="sac"), AlgorithmChoice("sac"), 4, 9
+                               )["teacher_check"] == 0  # no teacher, no check
 
 
 def test_the_prepared_teacher_ran_the_counted_episodes(tiny_teacher: PreparedTeacher) -> None:
@@ -104,9 +113,11 @@ def test_the_teacher_imitates_the_comparisons_pre_dso_whatever_the_training_seed
     assert np.abs(draw0 - draw3).max() > 0.01  # the draws differ: the test can tell them apart
     for seed in (0, 7):
         config = TrainConfig(mismatch=mismatch, seed=seed)
-        np.testing.assert_array_equal(_ratios(teacher_model_policy(scenario, config)), draw0)
+        teacher = teacher_model_policies(scenario, config)["pre-dso"]
+        np.testing.assert_array_equal(_ratios(teacher), draw0)
     config = TrainConfig(mismatch=mismatch, seed=7, mismatch_seed=3)
-    np.testing.assert_array_equal(_ratios(teacher_model_policy(scenario, config)), draw3)
+    teacher = teacher_model_policies(scenario, config)["pre-dso"]
+    np.testing.assert_array_equal(_ratios(teacher), draw3)
 
 
 def _tiny_model(algo: str, net_arch: tuple[int, ...] | None, teacher) -> object:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from transrl_sumo.errors import UsageError
@@ -70,18 +70,26 @@ def check_output_dir(path: Path | str, option: str = "out") -> Path:
 
 
 @contextlib.contextmanager
-def output_directory(path: Path | str, option: str = "out") -> Iterator[Path]:
-    """:func:`check_output_dir` for the block; if the block raises, the directories this
-    call created (``path`` and any missing parents) are removed again, each only while empty,
-    so a failed run leaves no empty folder behind (anything written there stays)."""
-    path = Path(path)
+def removed_on_failure(path: Path | str, keep: Callable[[], bool] | None = None
+                       ) -> Iterator[None]:
+    """If the block raises, the directories it created on the way to ``path`` (``path`` and
+    any parents missing when the block started) are removed again, innermost first, each only
+    while empty, so a failed command leaves no empty folder behind (anything written there
+    stays); not when ``keep()`` says so (something worth resuming is there)."""
     created = missing_directories(path)
-    out = check_output_dir(path, option)
     try:
-        yield out
+        yield
     except BaseException:
-        remove_empty_directories(created)
+        if keep is None or not keep():
+            remove_empty_directories(created)
         raise
+
+
+@contextlib.contextmanager
+def output_directory(path: Path | str, option: str = "out") -> Iterator[Path]:
+    """:func:`check_output_dir` for the block, :func:`removed_on_failure` around it."""
+    with removed_on_failure(path):
+        yield check_output_dir(path, option)
 
 
 def missing_directories(path: Path | str) -> list[Path]:

@@ -110,8 +110,9 @@ from transrl_sumo.rl.training import TrainConfig, is_finished, train
 from transrl_sumo.rl.warm_start import (
     INITIAL_MODEL,
     WarmStartConfig,
-    needs_teacher,
-    teacher_rollout_episodes,
+    teacher_check_episodes,
+    teacher_check_identity,
+    teacher_episodes,
     warm_start_on,
 )
 from transrl_sumo.scenario.registry import resolve_scenario
@@ -149,6 +150,10 @@ DEFAULT_SIGMA = TrainConfig.sigma
 #: Trust region of the study's safety-fallback run: max-norm distance to the teacher's action,
 #: action units (``TrainConfig.fallback_distance``; chosen, not tuned: a fifth of the box).
 FALLBACK_DISTANCE = 0.2
+#: The corridor study's TransRL teacher (beyond the paper, :mod:`transrl_sumo.rl.
+#: teacher_choice`): pre-DSO or UE, whichever has the lower mean TTT in SUMO on the check
+#: episodes. With the CTM mismatch draws 0 and 1 pre-DSO loses 111 and 49 veh·h to UE there.
+CHECKED_TEACHER = "best-of:pre-dso,ue"
 
 
 @dataclass(frozen=True)
@@ -196,7 +201,13 @@ class Budget:
         train_seeds: the training seeds of every learner.
         mismatch_seeds: the CTM mismatch draws of a network with a mismatch (corridor).
         fallback_distance: also train TransRL at the default sigma with the safety fallback
-            at this distance (first training seed), in every comparison; None: no such run.
+            at this distance (first training seed), in every comparison; None: no such run;
+            or per network (absent: none): :meth:`network_fallback`.
+        teacher_policy: per network, ``TrainConfig.teacher_policy`` of the study's TransRL
+            runs (absent: the paper's pre-DSO). Where it is another (``best-of:pre-dso,ue``
+            on the corridor, :mod:`transrl_sumo.rl.teacher_choice`), the study also trains
+            TransRL at the default sigma with the paper's teacher, first training seed, per
+            draw: the plain ``transrl(sigma=...)`` row.
         validation_episodes: per network, N of the model selection on validation seeds (an
             option beyond the paper, :mod:`transrl_sumo.evaluation.selection`): every
             default-sigma TransRL run (each training seed and draw) is rolled out with its
@@ -211,9 +222,12 @@ class Budget:
     training demand, seeds 0-59 and 500-559, below the evaluation seeds 1000..); a sigma sweep
     with seed 0 only: the paper's 0.1 (:data:`PAPER_SIGMA`) at every two-route beta and 0.2
     read as an SD (:data:`SD_SIGMA`) at beta 0.1; the
-    safety-fallback run (distance :data:`FALLBACK_DISTANCE`) in every comparison; corridor
-    draws 0, 1, 2. Evaluation counts by the rule of issue 8 (:data:`HALF_WIDTH_TARGET`): the
-    95 % paired interval of a learner's difference to pre-DSO within +-1 veh·h on two-route at
+    safety-fallback run (distance :data:`FALLBACK_DISTANCE`) in every two-route comparison;
+    corridor draws 0, 1, 2, its TransRL with the checked teacher :data:`CHECKED_TEACHER` and
+    the paper's teacher run (seed 0) in place of the fallback run (which was the corridor's
+    worst policy on 2026-12-15: it never executed the actions it learned). Evaluation counts
+    by the rule of issue 8 (:data:`HALF_WIDTH_TARGET`): the 95 % paired interval of a learner's
+    difference to pre-DSO within +-1 veh·h on two-route at
     beta 0.1. Pilot, ``python benchmarks/evaluation_pilot.py --episodes 60`` (two-route, beta
     0.1, training-range demand seeds 0-59, never the evaluation seeds): the SD of TTT(policy) -
     TTT(pre-dso) is 8.6 veh·h for dso, 8.0 for dp and 8.2 for ue (10.5, 9.6, 6.3 on the first
@@ -231,8 +245,9 @@ class Budget:
     kept models before RL (seed 500's at the three betas, (60 + 300 + 100) / 2), and 25 runs,
     i.e. 88 / 107 / 126 min at 1.0 / 1.25 / 1.5 s per episode (82 / 99 / 117 without the
     selection; target 2 h, met up to 1.42 s per episode; measured 87 min with 24 runs and no
-    selection); corridor (no selection) 420 + 197 + 90 + 32 + 78 slots and 13 runs, 154 / 168
-    min at 11 / 12 s per episode (target 3 h).
+    selection); corridor (no selection) 420 + 197 + 126 + 32 + 78 slots (the teacher's 126:
+    90 of imitation and rollouts, 3 draws x 12 of the check, once per draw) and 13 runs,
+    161 / 175 min at 11 / 12 s per episode (target 3 h).
     """
 
     name: str
@@ -247,9 +262,19 @@ class Budget:
     n_envs: int = 2
     train_seeds: tuple[int, ...] = (0,)
     mismatch_seeds: tuple[int, ...] = (0,)
-    fallback_distance: float | None = FALLBACK_DISTANCE
+    fallback_distance: float | None | Mapping[str, float] = FALLBACK_DISTANCE
     sweep: SigmaTable = ()
     validation_episodes: Mapping[str, int] = field(default_factory=dict)
+    teacher_policy: Mapping[str, str] = field(default_factory=dict)
+
+    def network_fallback(self, network: str) -> float | None:
+        """The fallback run's distance on ``network`` (None: no fallback run)."""
+        distance = self.fallback_distance
+        return distance.get(network) if isinstance(distance, Mapping) else distance
+
+    def network_teacher(self, network: str) -> str:
+        """The teacher policy of the study's TransRL runs on ``network``."""
+        return self.teacher_policy.get(network, TrainConfig.teacher_policy)
 
     def evaluation_episodes(self, network: str, beta: float) -> int:
         """Evaluation episodes per policy of ``network`` at ``beta``."""
@@ -275,16 +300,20 @@ BUDGETS = {
                     {"two-route": {0.05: 60, 0.10: 300, 0.20: 100}, "corridor": 40},
                     (DEFAULT_SIGMA,), PAPER_BETAS, 100, 20, TeacherConfig(),
                     train_seeds=(0, 500), mismatch_seeds=(0, 1, 2),
+                    fallback_distance={"two-route": FALLBACK_DISTANCE},
                     sweep={"two-route": {0.05: (PAPER_SIGMA,), 0.10: (PAPER_SIGMA, SD_SIGMA),
                                          0.20: (PAPER_SIGMA,)}},
-                    validation_episodes={"two-route": 20}),
+                    validation_episodes={"two-route": 20},
+                    teacher_policy={"corridor": CHECKED_TEACHER}),
     "paper": Budget("paper", {"two-route": 300, "corridor": 300},
                     {"two-route": 400, "corridor": 100}, (DEFAULT_SIGMA, 0.05, 0.10, 0.20),
                     PAPER_BETAS,
                     200, 50, TeacherConfig(rollouts=4, perturbed_rollouts=16),
                     train_seeds=(0, 500), mismatch_seeds=(0, 1, 2),
+                    fallback_distance={"two-route": FALLBACK_DISTANCE},
                     sweep={"two-route": {0.10: (SD_SIGMA,)}},
-                    validation_episodes={"two-route": 40}),
+                    validation_episodes={"two-route": 40},
+                    teacher_policy={"corridor": CHECKED_TEACHER}),
 }
 
 
@@ -363,8 +392,9 @@ def references(network: str) -> tuple[str, ...]:
 
 def plan_runs(budget: Budget, network: str, beta: float, beta_dir: Path) -> list[StudyRun]:
     """Every training run at ``beta``: per draw TransRL (sigmas x training seeds, the sweep's
-    sigmas x the first seed, the fallback run), then SAC and PPO per training seed (shared by
-    the draws). The fallback run's ``twin`` is the same run without the fallback."""
+    sigmas x the first seed, with the network's teacher; the paper's teacher run where that is
+    another; the fallback run), then SAC and PPO per training seed (shared by the draws). The
+    fallback run's ``twin`` is the same run without the fallback."""
     episodes = budget.train_episodes[network]
     base = TrainConfig(episodes=episodes, beta=beta, seed=budget.train_seeds[0],
                        n_envs=budget.n_envs, mismatch=MISMATCH[network],
@@ -375,7 +405,8 @@ def plan_runs(budget: Budget, network: str, beta: float, beta_dir: Path) -> list
     runs = []
     for draw in draws(budget, network):
         where = beta_dir if draw is None else beta_dir / f"draw-{draw}"
-        drawn = with_draw(replace(base, algo="transrl"), draw)
+        plain = with_draw(replace(base, algo="transrl"), draw)
+        drawn = replace(plain, teacher_policy=budget.network_teacher(network))
         variants = [(sigma, budget.train_seeds) for sigma in budget.network_sigmas(network, beta)]
         variants += [(sigma, first) for sigma in budget.network_sigmas(network, beta, sweep=True)]
         for sigma, seeds in variants:
@@ -383,9 +414,14 @@ def plan_runs(budget: Budget, network: str, beta: float, beta_dir: Path) -> list
                 config = replace(drawn, sigma=sigma.value, sigma_kind=sigma.kind, seed=seed)
                 runs.append(StudyRun(config.label, config, where / config.label / f"seed-{seed}",
                                      draw))
-        if budget.fallback_distance is not None:
+        if drawn.teacher_policy != plain.teacher_policy:  # the paper's teacher beside it
+            config = replace(plain, sigma=DEFAULT_SIGMA)
+            runs.append(StudyRun(config.label, config,
+                                 where / config.label / f"seed-{config.seed}", draw))
+        distance = budget.network_fallback(network)
+        if distance is not None:
             twin = replace(drawn, sigma=DEFAULT_SIGMA)
-            config = with_fallback(twin, budget.fallback_distance)
+            config = with_fallback(twin, distance)
             runs.append(StudyRun(config.label, config,
                                  where / config.label / f"seed-{config.seed}", draw,
                                  twin=twin.label))
@@ -551,10 +587,11 @@ def sumo_workload(budget: Budget, network: str, workers: int = EvaluationConfig.
                   ) -> dict[str, float]:
     """The study's SUMO episodes as *slots* (episode durations back to back: parallel
     episodes divided by their processes), per stage: ``training`` (n_envs workers; PPO rounded
-    to rollouts), ``teacher`` (imitation and warm-start rollouts, in the training process),
-    ``ue_check`` (UE on every training demand seed, ``workers`` processes), ``reference``
-    (the reward baseline's UE episodes and the SUMO solves: UE, the baseline's UE, so-sumo;
-    one process), ``evaluation`` (``workers`` processes), ``validation`` (model selection: 2 x
+    to rollouts), ``teacher`` (imitation and warm-start rollouts, in the training process;
+    the teacher's check once per comparison: cached), ``ue_check`` (UE on every training
+    demand seed, ``workers`` processes), ``reference`` (the reward baseline's UE episodes and
+    the SUMO solves: UE, the baseline's UE, so-sumo; one process), ``evaluation`` (``workers``
+    processes), ``validation`` (model selection: 2 x
     N per selected run) and ``selected_evaluation`` (an upper bound: every selected run whose
     model before RL the study does not evaluate keeps it and has it evaluated); ``runs``:
     training runs."""
@@ -566,12 +603,15 @@ def sumo_workload(budget: Budget, network: str, workers: int = EvaluationConfig.
         planned = plan_runs(budget, network, beta, Path("."))
         runs += len(planned)
         seeds: set[int] = set()
+        checks: dict[tuple, int] = {}
         for run in planned:
             config = run.config
             slots["training"] += len(training_seeds(run)) / config.n_envs
-            slots["teacher"] += (config.teacher.episodes if needs_teacher(config) else 0) \
-                + teacher_rollout_episodes(config)
+            slots["teacher"] += teacher_episodes(config) - teacher_check_episodes(config)
+            if teacher_check_episodes(config):  # cached: once per comparison, not per seed
+                checks[teacher_check_identity(config)] = teacher_check_episodes(config)
             seeds |= set(training_seeds(run))
+        slots["teacher"] += sum(checks.values())
         slots["ue_check"] += len(seeds) / workers  # prefill_ue_checks
         slots["reference"] += REFERENCE_EPISODES
         count = budget.evaluation_episodes(network, beta)

@@ -121,6 +121,32 @@ def evaluation_scenario(network: str | Path, config: EvaluationConfig) -> Scenar
     return simulated_scenario(resolve_scenario(network), config.sumo_mode, config.guidance)
 
 
+def training_condition_warnings(network: str | Path, config: EvaluationConfig) -> list[str]:
+    """One line per ``PATH/model.zip`` of ``config`` whose training run saw another system than
+    this evaluation: other incidents, SUMO model or guidance (from the run's ``config.json``;
+    a recorded None is the scenario's own setting, an absent one a run from before the
+    setting existed: none / the scenario's own). Evaluating in other conditions is a
+    legitimate robustness test, so this warns and does not refuse."""
+    own = resolve_scenario(network)
+    evaluated = simulated_scenario(own, config.sumo_mode, config.guidance)
+    here = {"incidents": sorted(config.incidents), "mode": evaluated.simulation.mode,
+            "guidance": evaluated.guidance.mode}
+    lines = []
+    for spec in config.policies:
+        if not spec.endswith(".zip"):
+            continue
+        record, _ = read_model_config(Path(spec).parent / "config.json")
+        train = record["train"]
+        there = {"incidents": sorted(train.get("incidents") or []),
+                 "mode": train.get("sumo_mode") or own.simulation.mode,
+                 "guidance": train.get("guidance") or own.guidance.mode}
+        changed = [f"{name} {there[name]!r} in training, {here[name]!r} here"
+                   for name in here if there[name] != here[name]]
+        if changed:
+            lines.append(f"{spec}: trained in other conditions ({'; '.join(changed)})")
+    return lines
+
+
 def recorded_config(network: str | Path, config: EvaluationConfig) -> EvaluationConfig:
     """``config`` with a mode equal to the scenario's own as None: ``--sumo-mode micro`` on a
     micro scenario is the same evaluation as no flag (the same episode identities)."""
@@ -195,6 +221,8 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
             continues).
     """
     check_inputs(network, config, out_dir)  # before any solve or simulation
+    for line in training_condition_warnings(network, config):
+        log.warning(line)
     out_dir = Path(out_dir)
     directory = scenario_directory(network)
     config = recorded_config(directory, config)

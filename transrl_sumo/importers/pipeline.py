@@ -30,7 +30,7 @@ from transrl_sumo.importers.plain import PlainSource, plan_plain
 from transrl_sumo.importers.plan import ImportPlan, plan_scenario
 from transrl_sumo.importers.registry import FORMATS
 from transrl_sumo.importers.writer import MARKER, WRITTEN_FILES, write_network, write_scenario
-from transrl_sumo.io import missing_directories, remove_empty_directories, writable_directory
+from transrl_sumo.io import removed_on_failure, writable_directory
 from transrl_sumo.scenario.build import build_network, find_sources
 from transrl_sumo.scenario.load import SCENARIO_FILE
 from transrl_sumo.scenario.network import read_network
@@ -78,13 +78,9 @@ def import_network(format_name: str, sources: tuple[Path | str, ...], options: A
         raise UsageError(f"import {format_name} takes {' '.join(entry.sources)}, got "
                          f"{len(sources)} source(s)")
     out = Path(out)
-    created = missing_directories(out.resolve().parent)  # removed again on failure, if empty
-    check_out(out)
-    try:
+    with removed_on_failure(out.resolve().parent):  # the parents created, if left empty
+        check_out(out)
         return _import_checked(format_name, sources, options, config, out, started)
-    except BaseException:
-        remove_empty_directories(created)
-        raise
 
 
 def _import_checked(format_name: str, sources: tuple[Path, ...], options: Any,

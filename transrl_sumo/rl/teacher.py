@@ -91,6 +91,11 @@ class TeacherConfig:
         epochs: L-BFGS iterations at most; lr: its step size; net_arch: hidden sizes of mu.
         seed: seeds the perturbation noise and mu's initial weights (training runs pass their
             seed); the episodes' demand seeds are :data:`IMITATION_SEED0` + i.
+        check_episodes: with ``TrainConfig.teacher_policy = "best-of:..."``, the SUMO episodes
+            of every candidate in the check (:mod:`transrl_sumo.rl.teacher_choice`); unused
+            otherwise. Why 6: on two-route at beta 0.2 the paired SD of UE minus pre-DSO is
+            about 11 veh·h for a mean gap of 11.7, so 6 episodes pick UE by chance with
+            probability about 0.5 % (4: 1.5 %; normal approximation).
     """
 
     rollouts: int = setting(2, help="imitation episodes following the model policy exactly",
@@ -107,6 +112,9 @@ class TeacherConfig:
     net_arch: tuple[int, ...] = setting((64, 64), help="hidden layer sizes of mu",
                                         check=layer_sizes_problem)
     seed: int = seed_setting(0, help="seeds the perturbation noise and mu's initial weights")
+    check_episodes: int = setting(
+        6, help="with teacher_policy best-of:...: SUMO episodes per candidate of the check",
+        low=1, high=MAX_ROLLOUTS)
 
     def __post_init__(self) -> None:
         validate(self)

@@ -100,8 +100,7 @@ from transrl_sumo.io import (
     atomic_path,
     atomic_write_text,
     check_output_dir,
-    missing_directories,
-    remove_empty_directories,
+    removed_on_failure,
 )
 from transrl_sumo.policies import POLICY_SPECS
 from transrl_sumo.policies.reward_reference import RewardReference, reward_reference
@@ -116,6 +115,7 @@ from transrl_sumo.rl.checkpoint import (
     restore_rng,
 )
 from transrl_sumo.rl.teacher import TeacherConfig, sigma_kind_setting, sigma_setting
+from transrl_sumo.rl.teacher_choice import BEST_OF, candidates_problem
 from transrl_sumo.rl.transrl import DEFAULT_ALPHA
 from transrl_sumo.rl.vec_env import make_vec_env
 from transrl_sumo.rl.warm_start import (
@@ -184,12 +184,21 @@ def parse_alpha(text: str) -> float | str:
         raise ValueError(f"must be a number or 'auto', got {text!r}") from None
 
 
-def teacher_policy_problem(value: Any) -> str | None:
-    """A settings ``check``: a policy of :func:`transrl_sumo.policies.make_policy`."""
+def model_policy_problem(value: Any) -> str | None:
+    """Why ``value`` is not a policy of :func:`transrl_sumo.policies.make_policy` (or None)."""
     names = [spec for spec in POLICY_SPECS if not spec.startswith("constant:")]
     if isinstance(value, str) and (value in names or value.startswith("constant:")):
         return None
     return f"must be one of {', '.join(names)} or constant:R1,R2,..., got {value!r}"
+
+
+def teacher_policy_problem(value: Any) -> str | None:
+    """A settings ``check``: one model policy, or ``best-of:P1,P2,...`` candidates checked in
+    SUMO (:mod:`transrl_sumo.rl.teacher_choice`)."""
+    if isinstance(value, str) and value.startswith(BEST_OF):
+        return candidates_problem(value, model_policy_problem)
+    problem = model_policy_problem(value)
+    return None if problem is None else f"{problem} (or {BEST_OF}P1,P2,...)"
 
 
 @dataclass(frozen=True)
@@ -209,7 +218,9 @@ class TrainConfig:
         n_envs: parallel SUMO workers.
         mismatch, mismatch_seed: CTM mismatch range and draw of the teacher's pre-DSO model
             (the comparison's: independent of the training seed).
-        teacher_policy: the model policy imitated by the teacher.
+        teacher_policy: the model policy imitated by the teacher, or ``best-of:P1,P2,...``:
+            the candidate with the lowest mean TTT in SUMO on the check episodes
+            (:mod:`transrl_sumo.rl.teacher_choice`, beyond the paper).
         warm_start: ``auto`` (TransRL: on; SAC, PPO: off), ``on`` or ``off``;
             warm_start_settings: how (:mod:`transrl_sumo.rl.warm_start`).
         checkpoint_episodes: checkpoint at the first round boundary at or after every
@@ -244,8 +255,10 @@ class TrainConfig:
         "1 +- U[LOW, HIGH]")
     mismatch_seed: int = mismatch_seed_setting(
         "seed of the CTM mismatch draw of the teacher's pre-DSO model (the comparison's)")
-    teacher_policy: str = setting("pre-dso", help="the model policy imitated by the teacher",
-                                  check=teacher_policy_problem)
+    teacher_policy: str = setting("pre-dso", help="the model policy imitated by the teacher, "
+                                  "or best-of:P1,P2,... (beyond the paper): the candidate with "
+                                  "the lowest mean TTT in SUMO on the teacher's check episodes",
+                                  check=teacher_policy_problem, metavar="P")
     teacher: TeacherConfig = field(default_factory=TeacherConfig)
     warm_start: str = warm_start_setting()
     warm_start_settings: WarmStartConfig = field(default_factory=WarmStartConfig)
@@ -276,14 +289,18 @@ class TrainConfig:
     def label(self) -> str:
         """Policy name in tables: ``transrl(sigma=0.1)`` (``sigma_sd=`` for a standard
         deviation; ``,alpha=...`` unless the default; ``,cold`` without warm start), ``sac``,
-        ``ppo`` (``sac(warm)``, ``ppo(warm)`` with one)."""
+        ``ppo`` (``sac(warm)``, ``ppo(warm)`` with one); another teacher policy than pre-DSO
+        adds ``,teacher=...`` (``best-of:pre-dso+ue`` for ``best-of:pre-dso,ue``: the label
+        names a directory, and its commas separate options)."""
         if self.algo != "transrl":
             return f"{self.algo}(warm)" if self.warm_start == "on" else self.algo
         sigma = "sigma" if self.sigma_kind == "variance" else "sigma_sd"
         alpha = "" if self.alpha == TrainConfig.alpha else f",alpha={self.alpha}"
         safe = "" if self.fallback_distance is None else f",fallback={self.fallback_distance:g}"
         cold = ",cold" if self.warm_start == "off" else ""
-        return f"transrl({sigma}={self.sigma:g}{alpha}{safe}{cold})"
+        teacher = ("" if self.teacher_policy == TrainConfig.teacher_policy
+                   else f",teacher={self.teacher_policy.replace(',', '+')}")
+        return f"transrl({sigma}={self.sigma:g}{alpha}{safe}{cold}{teacher})"
 
 
 
@@ -435,7 +452,9 @@ UNUSED_SECTIONS = {"ppo": ("algorithm.off_policy.", "algorithm.alpha"),
 #: JSON): the setting's default, today's behaviour then. A setting whose default is None needs
 #: no entry (absent reads as None).
 RECORD_DEFAULTS: dict[str, Any] = {"train.incidents": [], "train.sumo_mode": None,
-                                   "train.guidance": None}
+                                   "train.guidance": None,
+                                   "train.teacher.check_episodes":
+                                       TeacherConfig.check_episodes}
 
 
 def record_differences(saved: dict, record: dict, allowed: frozenset[str]) -> list[str]:
@@ -572,30 +591,32 @@ def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
         if finished is not None:
             return finished
         checkpoint = _resumable_checkpoint(store, target, scenario.timing.intervals)
-    created = missing_directories(out_dir)
-    check_output_dir(out_dir, "--out")
-    if checkpoint is None:
-        _remove_run_files(out_dir, store)
-    else:
-        (out_dir / FINISHED).unlink(missing_ok=True)
-    try:
-        with _Interrupts() as interrupts:
-            reward = run_reward(scenario, config, checkpoint)  # Fbar before learning
-            record["reward"] = reward.as_record()
-            atomic_write_text(out_dir / CONFIG, json.dumps(record, indent=2))
-            if checkpoint is None or checkpoint.episodes < target:
-                teacher = (prepare_teacher(scenario, config,  # rl/warm_start.py
-                                           run_env_config(reward, config))
-                           if needs_teacher(config) and checkpoint is None else None)
-                run = _Run(scenario, config, choice, out_dir, store, target,
-                           scenario.timing.intervals, progress, interrupts, reward=reward)
-                checkpoint = run.learn(checkpoint, teacher)
-            return _finish(scenario, config, out_dir, checkpoint, record)
-    except BaseException:
-        if not store.exists() and not (out_dir / "model.zip").exists():
-            _remove_run_files(out_dir, store)  # nothing to resume: leave no stray config.json
-            remove_empty_directories(created)  # nor an empty --out this call created
-        raise
+    def resumable() -> bool:
+        return store.exists() or (out_dir / "model.zip").exists()
+
+    with removed_on_failure(out_dir, keep=resumable):  # no empty --out this call created
+        check_output_dir(out_dir, "--out")
+        if checkpoint is None:
+            _remove_run_files(out_dir, store)
+        else:
+            (out_dir / FINISHED).unlink(missing_ok=True)
+        try:
+            with _Interrupts() as interrupts:
+                reward = run_reward(scenario, config, checkpoint)  # Fbar before learning
+                record["reward"] = reward.as_record()
+                atomic_write_text(out_dir / CONFIG, json.dumps(record, indent=2))
+                if checkpoint is None or checkpoint.episodes < target:
+                    teacher = (prepare_teacher(scenario, config,  # rl/warm_start.py
+                                               run_env_config(reward, config))
+                               if needs_teacher(config) and checkpoint is None else None)
+                    run = _Run(scenario, config, choice, out_dir, store, target,
+                               scenario.timing.intervals, progress, interrupts, reward=reward)
+                    checkpoint = run.learn(checkpoint, teacher)
+                return _finish(scenario, config, out_dir, checkpoint, record)
+        except BaseException:
+            if not resumable():
+                _remove_run_files(out_dir, store)  # nothing to resume: no stray config.json
+            raise
 
 
 def _resumable_checkpoint(store: CheckpointStore, target: int,

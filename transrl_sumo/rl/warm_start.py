@@ -75,6 +75,14 @@ from transrl_sumo.rl.teacher import (
     new_teacher,
     teacher_inputs,
 )
+from transrl_sumo.rl.teacher_choice import (
+    TeacherCheck,
+    cached_check,
+    check_cache_key,
+    check_seeds,
+    check_teachers,
+    teacher_candidates,
+)
 from transrl_sumo.rl.transrl import GaussianTeacher, TransRL
 from transrl_sumo.rl.transrl.policies import MEAN_EDGE
 from transrl_sumo.scenario.model import Scenario
@@ -158,15 +166,40 @@ def teacher_rollout_episodes(config: TrainConfig) -> int:
     return -(-config.warm_start_settings.teacher_rollouts // config.n_envs) * config.n_envs
 
 
+def teacher_check_episodes(config: TrainConfig) -> int:
+    """SUMO episodes of the teacher's check: ``check_episodes`` per candidate of a
+    ``best-of:`` teacher (:mod:`transrl_sumo.rl.teacher_choice`), else 0."""
+    candidates = len(teacher_candidates(config.teacher_policy))
+    return config.teacher.check_episodes * candidates \
+        if needs_teacher(config) and candidates > 1 else 0
+
+
+def teacher_check_identity(config: TrainConfig) -> tuple:
+    """What the teacher's check of a run depends on among its settings (not the training
+    seed): runs with equal identities share one cached check."""
+    return (config.teacher_policy, config.mismatch, config.mismatch_seed,
+            config.sumo_iterations, config.teacher.check_episodes, config.beta,
+            config.incidents, config.sumo_mode, config.guidance)
+
+
+def teacher_episodes(config: TrainConfig) -> int:
+    """SUMO episodes of a run before its training episodes: the teacher's check, imitation
+    and rollouts."""
+    imitation = config.teacher.episodes if needs_teacher(config) else 0
+    return teacher_check_episodes(config) + imitation + teacher_rollout_episodes(config)
+
+
 def sumo_episode_counts(config: TrainConfig, choice: AlgorithmChoice, steps_per_episode: int,
                         training_episodes: int) -> dict[str, Any]:
     """Every SUMO episode of a run, by purpose.
 
-    ``imitation`` and ``teacher_rollouts`` come before the training episodes; ``warmup`` is
+    ``teacher_check`` (``best-of:`` teachers), ``imitation`` and ``teacher_rollouts`` come
+    before the training episodes; ``warmup`` is
     the number of training episodes with warm-up steps (before ``learning_starts``: uniform
     actions, or the teacher's with a warm start), ``warmup_actions`` says which.
     """
     imitation = config.teacher.episodes if needs_teacher(config) else 0
+    check = teacher_check_episodes(config)
     rollouts = teacher_rollout_episodes(config)
     warmup = 0
     if config.algo != "ppo":
@@ -177,8 +210,8 @@ def sumo_episode_counts(config: TrainConfig, choice: AlgorithmChoice, steps_per_
     return {"training": training_episodes, "warmup": warmup,
             "warmup_actions": ("none" if config.algo == "ppo" else
                                "teacher" if warm_start_on(config) else "uniform"),
-            "imitation": imitation, "teacher_rollouts": rollouts,
-            "total": training_episodes + imitation + rollouts}
+            "teacher_check": check, "imitation": imitation, "teacher_rollouts": rollouts,
+            "total": training_episodes + check + imitation + rollouts}
 
 
 # -- the teacher of a run (SUMO) ----------------------------------------------------------------
@@ -209,12 +242,37 @@ class PreparedTeacher:
     fit: ImitationFit
     source: str
     rollouts: TeacherRollouts | None
+    check: TeacherCheck | None = None
 
 
-def teacher_model_policy(scenario: Scenario, config: TrainConfig) -> RoutingPolicy:
-    """The model policy the teacher imitates, on the comparison's model and mismatch draw."""
-    context = AssignmentContext(mismatch=config.mismatch, mismatch_seed=config.mismatch_seed)
-    return make_policy(config.teacher_policy, scenario, context)
+def teacher_context(config: TrainConfig) -> AssignmentContext:
+    """Assignment settings of the teacher's model policies: the comparison's model and
+    mismatch draw; a SUMO UE candidate with the run's ``sumo_iterations`` (the UE of its
+    reliability check)."""
+    return AssignmentContext(mismatch=config.mismatch, mismatch_seed=config.mismatch_seed,
+                             sumo_iterations=config.sumo_iterations)
+
+
+def teacher_model_policies(scenario: Scenario, config: TrainConfig) -> dict[str, RoutingPolicy]:
+    """The candidate model policies of the teacher (one unless ``best-of:...``)."""
+    context = teacher_context(config)
+    return {name: make_policy(name, scenario, context)
+            for name in teacher_candidates(config.teacher_policy)}
+
+
+def choose_teacher_policy(env: RoutingEnv, scenario: Scenario, config: TrainConfig,
+                          env_config: EnvConfig) -> tuple[str, RoutingPolicy, TeacherCheck | None]:
+    """The model policy the teacher imitates: the only candidate, or the best of the check
+    in ``env`` (:mod:`transrl_sumo.rl.teacher_choice`; cached)."""
+    policies = teacher_model_policies(scenario, config)
+    if len(policies) == 1:
+        (name, policy), = policies.items()
+        return name, policy, None
+    seeds = check_seeds(config.teacher.check_episodes)
+    key = check_cache_key(env.scenario, env_config, tuple(policies), teacher_context(config),
+                          seeds)
+    check = cached_check(key, lambda: check_teachers(env, policies, seeds))
+    return check.chosen, policies[check.chosen], check
 
 
 def prepare_teacher(scenario: Scenario | Path | str, config: TrainConfig,
@@ -224,10 +282,10 @@ def prepare_teacher(scenario: Scenario | Path | str, config: TrainConfig,
     ``scenario``: as the run simulates it, or a scenario directory or bundled name."""
     if not isinstance(scenario, Scenario):
         scenario = resolve_scenario(scenario)
-    policy = teacher_model_policy(scenario, config)
     imitation_config = _imitation_config(config)
     env = RoutingEnv(scenario, env_config)
     try:
+        source, policy, check = choose_teacher_policy(env, scenario, config, env_config)
         data = collect_imitation_data(env, policy, imitation_config)
         teacher = new_teacher(env.observation_space.shape[0], env.action_space.low,
                               env.action_space.high, config.sigma, config.sigma_kind,
@@ -239,7 +297,7 @@ def prepare_teacher(scenario: Scenario | Path | str, config: TrainConfig,
                     if episodes else None)
     finally:
         env.close()
-    return PreparedTeacher(teacher, data, fit, config.teacher_policy, rollouts)
+    return PreparedTeacher(teacher, data, fit, source, rollouts, check)
 
 
 def _imitation_config(config: TrainConfig) -> TeacherConfig:
@@ -307,7 +365,9 @@ def teacher_report(prepared: PreparedTeacher, config: TrainConfig,
             "imitation_seeds": [seeds[0], seeds[-1]], "inputs": teacher.inputs,
             "sigma": teacher.sigma, "sigma_kind": teacher.sigma_kind,
             "pre_squash_sd": teacher.x_std.tolist(), "mean_edge": MEAN_EDGE,
-            "config": asdict(_imitation_config(config)), "warm_start": warm}
+            "config": asdict(_imitation_config(config)), "warm_start": warm,
+            "teacher_policy": config.teacher_policy,
+            "check": None if prepared.check is None else prepared.check.as_dict()}
 
 
 def warm_start(model: Any, prepared: PreparedTeacher, settings: WarmStartConfig) -> dict:
