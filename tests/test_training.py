@@ -393,16 +393,40 @@ def test_another_learners_hyperparameters_leave_a_run_record_unchanged() -> None
     base = AlgorithmChoice(algo="sac")
     other_ppo = replace(base, ppo=replace(base.ppo, learning_rate=5e-4))
     own = replace(base, off_policy=replace(base.off_policy, tau=0.02))
-    record = run_record(TINY, "tiny", config, base)
-    assert record_differences(record, run_record(TINY, "tiny", config, other_ppo),
+    tiny = load_scenario(TINY)
+    record = run_record(TINY, tiny, config, base)
+    assert record_differences(record, run_record(TINY, tiny, config, other_ppo),
                               BOOKKEEPING) == []
-    assert record_differences(record, run_record(TINY, "tiny", config, own), BOOKKEEPING) == [
+    assert record_differences(record, run_record(TINY, tiny, config, own), BOOKKEEPING) == [
         "algorithm.off_policy.tau: 0.005 there, 0.02 here"]
     ppo = replace(config, algo="ppo")
-    assert record_differences(run_record(TINY, "tiny", ppo, replace(own, algo="ppo")),
-                              run_record(TINY, "tiny", ppo, replace(other_ppo, algo="ppo")),
+    assert record_differences(run_record(TINY, tiny, ppo, replace(own, algo="ppo")),
+                              run_record(TINY, tiny, ppo, replace(other_ppo, algo="ppo")),
                               BOOKKEEPING) == [
         "algorithm.ppo.learning_rate: 0.001 there, 0.0005 here"]
+
+
+def test_a_run_record_names_its_scenario_by_content_not_by_path(tmp_path: Path) -> None:
+    """A copy of the scenario in another directory (another checkout, another machine) is the
+    same run; an edited copy is not; a record from before the fingerprint compares paths."""
+    copy = tmp_path / "tiny"
+    shutil.copytree(TINY, copy)
+    config = TrainConfig(algo="sac", episodes=2, ue_check=False)
+    choice = AlgorithmChoice(algo="sac")
+    here = run_record(TINY, load_scenario(TINY), config, choice)
+    there = run_record(copy, load_scenario(copy), config, choice)
+    assert here["network"] != there["network"]
+    assert here["scenario_fingerprint"] == there["scenario_fingerprint"]
+    assert record_differences(here, there, BOOKKEEPING) == []
+    scenario_file = copy / "scenario.toml"
+    scenario_file.write_text(scenario_file.read_text() + "\n# edited\n")
+    edited = run_record(copy, load_scenario(copy), config, choice)
+    assert [line.split(":")[0] for line in record_differences(here, edited, BOOKKEEPING)] == [
+        "scenario_fingerprint"]
+    old = {key: value for key, value in here.items() if key != "scenario_fingerprint"}
+    assert record_differences(old, here, BOOKKEEPING) == []  # same path: still the same run
+    assert [line.split(":")[0] for line in record_differences(old, there, BOOKKEEPING)] == [
+        "network"]
 
 
 # -- the simulated system: --incident, --sumo-mode, --guidance ---------------------------------

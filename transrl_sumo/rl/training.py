@@ -128,6 +128,7 @@ from transrl_sumo.rl.warm_start import (
     sumo_episode_counts,
     warm_start_setting,
 )
+from transrl_sumo.scenario.fingerprint import scenario_fingerprint
 from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
 from transrl_sumo.settings import (
@@ -160,6 +161,8 @@ RESUMABLE_CHANGES = frozenset({"episodes", "checkpoint_episodes", "ue_check",
 BOOKKEEPING = frozenset({"checkpoint_episodes", "max_restarts", "torch_threads"})
 
 CONFIG = "config.json"
+#: The record's key of the scenario's content hash.
+FINGERPRINT = "scenario_fingerprint"
 FINISHED = "finished.json"
 #: Everything a run writes into its directory besides ``checkpoints/``.
 RUN_FILES = (CONFIG, "episodes.csv", TEACHER_REPORT, INITIAL_MODEL, "model.zip",
@@ -425,11 +428,14 @@ def checkpoint_due(saved: int, episodes: int, every: int) -> bool:
 # -- the run record (config.json) and the finished marker --------------------------------------
 
 
-def run_record(scenario_dir: Path, scenario_name: str, config: TrainConfig,
+def run_record(scenario_dir: Path, scenario: Scenario, config: TrainConfig,
                choice: AlgorithmChoice) -> dict:
-    """What config.json holds, as it reads back from JSON."""
+    """What config.json holds, as it reads back from JSON: the scenario's directory, name and
+    content hash (``scenario_fingerprint``, :func:`~transrl_sumo.scenario.fingerprint.
+    scenario_fingerprint`), the configuration and the algorithm's settings."""
     return json.loads(json.dumps({
-        "network": str(scenario_dir), "scenario": scenario_name, "label": config.label,
+        "network": str(scenario_dir), "scenario": scenario.name,
+        FINGERPRINT: scenario_fingerprint(scenario), "label": config.label,
         "train": asdict(config), "algorithm": asdict(choice)}, default=str))
 
 
@@ -462,9 +468,15 @@ def record_differences(saved: dict, record: dict, allowed: frozenset[str]) -> li
     derived ``label`` and ``reward`` left out: the reward follows from scenario and beta, and a
     continued run keeps its checkpoint's; the hyperparameters of the other learners left out:
     :data:`UNUSED_SECTIONS`; a key missing from either record reads as its
-    :data:`RECORD_DEFAULTS` entry)."""
+    :data:`RECORD_DEFAULTS` entry). The scenario is compared by its content hash
+    (``scenario_fingerprint``), not by the directory it was read from; a record without one (older
+    runs) by its directory."""
     old, new = {**RECORD_DEFAULTS, **_flatten(saved)}, {**RECORD_DEFAULTS, **_flatten(record)}
     skip = {f"train.{name}" for name in allowed} | {"label"}
+    if FINGERPRINT in old and FINGERPRINT in new:  # the same scenario by content: a study
+        skip.add("network")  # moved to another checkout or machine still resumes
+    elif FINGERPRINT not in old:  # a record from before the fingerprint: by its path
+        skip.add(FINGERPRINT)
     unused = UNUSED_SECTIONS.get(str(new.get("train.algo")), ())
     return [f"{key}: {old.get(key)!r} there, {new.get(key)!r} here"
             for key in sorted(set(old) | set(new))
@@ -517,7 +529,7 @@ def is_finished(out_dir: Path | str, network: str | Path, config: TrainConfig) -
     """Whether ``out_dir`` holds a run finished with exactly this configuration."""
     scenario_dir = scenario_directory(network)
     scenario, config = run_scenario(scenario_dir, config)
-    record = run_record(scenario_dir, scenario.name, config, _choice(config))
+    record = run_record(scenario_dir, scenario, config, _choice(config))
     return finished_table(Path(out_dir), record) is not None
 
 
@@ -581,7 +593,7 @@ def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
     scenario_dir = scenario_directory(network)
     scenario, config = run_scenario(scenario_dir, config)  # before --out: refused, no folder
     choice = _choice(config)
-    record = run_record(scenario_dir, scenario.name, config, choice)
+    record = run_record(scenario_dir, scenario, config, choice)
     store = CheckpointStore(out_dir / "checkpoints")
     target = planned_episodes(config, choice)
     checkpoint = None
