@@ -287,7 +287,9 @@ def options_evaluate(parser: argparse.ArgumentParser) -> list[Option]:
                            ["policies", "episodes", "seed", "beta", "incidents", "sumo_mode",
                             "guidance", "workers"],
                            flags={"incidents": "--incident"})
-    options += add_settings(parser, AssignmentContext, ["mismatch", "mismatch_seed"])
+    options += add_settings(parser, AssignmentContext,
+                            ["mismatch", "mismatch_seed", "sumo_iterations"],
+                            flags={"sumo_iterations": "--ue-iterations"})
     parser.add_argument("--out", required=True, metavar="DIR", help="directory of the results")
     return options
 
