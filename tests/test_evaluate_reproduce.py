@@ -339,3 +339,53 @@ def test_the_corridor_study_trains_the_checked_teacher_and_the_papers() -> None:
     two_route = plan_runs(small, "two-route", 0.1, Path("."))
     assert {run.config.teacher_policy for run in two_route} == {"pre-dso"}
     assert sum(run.config.fallback_distance is not None for run in two_route) == 1
+
+
+def test_the_anaheim_study_is_one_comparison_per_incident(tmp_path: Path) -> None:
+    """No simulation: every run and evaluation of incident X's comparison simulates X (one
+    training seed, TransRL / SAC / PPO, UE and pre-DSO as references); the workload and the
+    3-h target by hand; the combined report puts each comparison's table under its incident."""
+    from transrl_sumo.reproduce import (
+        BUDGETS,
+        INCIDENTS,
+        estimated_hours,
+        incidents_report,
+        plan_evaluations,
+        plan_runs,
+        sumo_workload,
+    )
+
+    small = BUDGETS["small"]
+    assert INCIDENTS["anaheim"] == ("A", "B")
+    for incident in INCIDENTS["anaheim"]:
+        runs = plan_runs(small, "anaheim", 0.1, tmp_path, incident)
+        assert [(r.config.algo, r.config.seed, r.config.incidents) for r in runs] == [
+            ("transrl", 0, (incident,)), ("sac", 0, (incident,)), ("ppo", 0, (incident,))]
+        (evaluation,) = plan_evaluations(small, "anaheim", tmp_path, runs, incident)
+        assert evaluation.incidents == (incident,)
+        assert evaluation.references == ("ue", "pre-dso") and len(evaluation.runs) == 3
+    load = sumo_workload(small, "anaheim")
+    # per incident: TransRL and SAC 30 episodes, PPO 32 (whole rollouts of 4 x 2 workers), on
+    # 2 workers; TransRL's 6 imitation + 4 rollouts; UE on the 32 training seeds / 2; 5
+    # policies x 30 / 2; references: 8 reward-baseline episodes per incident, the UE solve
+    # (20 iterations) and the reward baseline's own (30)
+    assert load == {"training": 2 * (30 + 30 + 32) / 2, "teacher": 20.0, "ue_check": 32.0,
+                    "reference": 2 * 8 + 20 + 30, "evaluation": 150.0, "validation": 0.0,
+                    "selected_evaluation": 0.0, "runs": 6.0}
+    assert estimated_hours(small, "anaheim", 23.0) <= 3.0  # 23 s: a meso episode, 2 busy cores
+
+    reports = {}
+    for incident, ttt in (("A", 12000.0), ("B", 11000.0)):
+        sub = tmp_path / f"incident-{incident}"
+        sub.mkdir()
+        pd.DataFrame({"policy": ["ue", "pre-dso"], "mean_ttt_veh_h": [ttt, ttt - 1]}).to_csv(
+            sub / "summary.csv", index=False)
+        (sub / "summary.md").write_text(f"| policy | mean |\n|---|---|\n| ue | {ttt} |\n")
+        reports[incident] = sub / "report.md"
+    report = incidents_report("anaheim", small, tmp_path, reports)
+    combined = pd.read_csv(tmp_path / "summary.csv")
+    assert list(combined["incident"]) == ["A", "A", "B", "B"]
+    assert list(combined["mean_ttt_veh_h"]) == [12000.0, 11999.0, 11000.0, 10999.0]
+    text = report.read_text()
+    assert text.index("## Incident A (") < text.index("| ue | 12000.0 |") \
+        < text.index("## Incident B (") < text.index("| ue | 11000.0 |")

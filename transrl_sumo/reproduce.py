@@ -118,11 +118,19 @@ from transrl_sumo.rl.warm_start import (
 from transrl_sumo.scenario.registry import resolve_scenario
 from transrl_sumo.settings import check_setting
 
-PAPER_BETAS = {"two-route": (0.05, 0.10, 0.20), "corridor": (0.10,)}
-MISMATCH = {"two-route": None, "corridor": (0.10, 0.20)}
+PAPER_BETAS = {"two-route": (0.05, 0.10, 0.20), "corridor": (0.10,), "anaheim": (0.10,)}
+MISMATCH = {"two-route": None, "corridor": (0.10, 0.20), "anaheim": None}
+#: Incident scenarios of a network's study, one comparison each (the paper trains one model per
+#: incident scenario). They exist in the true system only: every SUMO episode of the
+#: comparison (training, teacher, UE comparison, evaluation) has the incident; the model-based
+#: policies and the UE and pre-DSO solves do not know it.
+INCIDENTS: dict[str, tuple[str, ...]] = {"anaheim": ("A", "B")}
 #: Reference policies per network; other networks (tests) get :data:`DEFAULT_REFERENCES`.
+#: On anaheim DSO (one CTM SO per episode, ~100 s each) and so-sumo (an SO solve in SUMO) are
+#: left out for time.
 REFERENCES = {"two-route": ("ue", "pre-dso", "dso", "dp"),
-              "corridor": ("ue", "pre-dso", "dso", "so-sumo")}
+              "corridor": ("ue", "pre-dso", "dso", "so-sumo"),
+              "anaheim": ("ue", "pre-dso")}
 DEFAULT_REFERENCES = ("ue", "pre-dso", "dso")
 #: References that use the CTM (and so the mismatch draw); the others run in SUMO only.
 DRAWN_REFERENCES = frozenset({"pre-dso", "dso"})
@@ -198,7 +206,8 @@ class Budget:
         ctm_iterations, sumo_iterations: MSA iterations of the CTM and SUMO solves.
         teacher: the teacher's imitation settings; warm_start: the warm start's (TransRL).
         n_envs: parallel SUMO workers of a training run.
-        train_seeds: the training seeds of every learner.
+        train_seeds: the training seeds of every learner; network_train_seeds: per network,
+            other ones (anaheim: one seed, for time).
         mismatch_seeds: the CTM mismatch draws of a network with a mismatch (corridor).
         fallback_distance: also train TransRL at the default sigma with the safety fallback
             at this distance (first training seed), in every comparison; None: no such run;
@@ -266,6 +275,11 @@ class Budget:
     sweep: SigmaTable = ()
     validation_episodes: Mapping[str, int] = field(default_factory=dict)
     teacher_policy: Mapping[str, str] = field(default_factory=dict)
+    network_train_seeds: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
+
+    def seeds_of(self, network: str) -> tuple[int, ...]:
+        """The training seeds of ``network``'s runs."""
+        return self.network_train_seeds.get(network, self.train_seeds)
 
     def network_fallback(self, network: str) -> float | None:
         """The fallback run's distance on ``network`` (None: no fallback run)."""
@@ -290,30 +304,40 @@ class Budget:
         return tuple(_sigma(entry) for entry in entries)
 
 
+#: anaheim at ``small``: training episodes per run and evaluation episodes per policy (one
+#: training seed, both incidents; see :class:`Budget` for the wall time).
+ANAHEIM_SMALL = (30, 30)
+
 BUDGETS = {
-    "smoke": Budget("smoke", {"two-route": 2, "corridor": 2}, {"two-route": 2, "corridor": 2},
-                    (DEFAULT_SIGMA,), {"two-route": (0.10,), "corridor": (0.10,)}, 10, 2,
+    "smoke": Budget("smoke", {"two-route": 2, "corridor": 2, "anaheim": 2},
+                    {"two-route": 2, "corridor": 2, "anaheim": 2},
+                    (DEFAULT_SIGMA,), {"two-route": (0.10,), "corridor": (0.10,),
+                                       "anaheim": (0.10,)}, 10, 2,
                     TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=200),
                     WarmStartConfig(teacher_rollouts=2, bc_iterations=100, critic_steps=50),
                     fallback_distance=None, validation_episodes={"two-route": 2}),
-    "small": Budget("small", {"two-route": 60, "corridor": 30},
-                    {"two-route": {0.05: 60, 0.10: 300, 0.20: 100}, "corridor": 40},
+    "small": Budget("small", {"two-route": 60, "corridor": 30, "anaheim": ANAHEIM_SMALL[0]},
+                    {"two-route": {0.05: 60, 0.10: 300, 0.20: 100}, "corridor": 40,
+                     "anaheim": ANAHEIM_SMALL[1]},
                     (DEFAULT_SIGMA,), PAPER_BETAS, 100, 20, TeacherConfig(),
                     train_seeds=(0, 500), mismatch_seeds=(0, 1, 2),
                     fallback_distance={"two-route": FALLBACK_DISTANCE},
                     sweep={"two-route": {0.05: (PAPER_SIGMA,), 0.10: (PAPER_SIGMA, SD_SIGMA),
                                          0.20: (PAPER_SIGMA,)}},
                     validation_episodes={"two-route": 20},
-                    teacher_policy={"corridor": CHECKED_TEACHER}),
-    "paper": Budget("paper", {"two-route": 300, "corridor": 300},
-                    {"two-route": 400, "corridor": 100}, (DEFAULT_SIGMA, 0.05, 0.10, 0.20),
+                    teacher_policy={"corridor": CHECKED_TEACHER},
+                    network_train_seeds={"anaheim": (0,)}),
+    "paper": Budget("paper", {"two-route": 300, "corridor": 300, "anaheim": 300},
+                    {"two-route": 400, "corridor": 100, "anaheim": 100},
+                    (DEFAULT_SIGMA, 0.05, 0.10, 0.20),
                     PAPER_BETAS,
                     200, 50, TeacherConfig(rollouts=4, perturbed_rollouts=16),
                     train_seeds=(0, 500), mismatch_seeds=(0, 1, 2),
                     fallback_distance={"two-route": FALLBACK_DISTANCE},
                     sweep={"two-route": {0.10: (SD_SIGMA,)}},
                     validation_episodes={"two-route": 40},
-                    teacher_policy={"corridor": CHECKED_TEACHER}),
+                    teacher_policy={"corridor": CHECKED_TEACHER},
+                    network_train_seeds={"anaheim": (0,)}),
 }
 
 
@@ -358,6 +382,7 @@ class StudyEvaluation:
         directory: its output directory; draw: its mismatch draw (None: shared by the draws).
         references: the reference policies it runs; runs: the trained models it runs.
         context: settings of its assignment-based policies.
+        incidents: the incidents of its SUMO episodes (the comparison's).
     """
 
     directory: Path
@@ -365,6 +390,7 @@ class StudyEvaluation:
     references: tuple[str, ...]
     runs: tuple[StudyRun, ...]
     context: AssignmentContext
+    incidents: tuple[str, ...] = ()
 
     @property
     def policies(self) -> tuple[str, ...]:
@@ -390,24 +416,28 @@ def references(network: str) -> tuple[str, ...]:
     return REFERENCES.get(network, DEFAULT_REFERENCES)
 
 
-def plan_runs(budget: Budget, network: str, beta: float, beta_dir: Path) -> list[StudyRun]:
+def plan_runs(budget: Budget, network: str, beta: float, beta_dir: Path,
+              incident: str | None = None) -> list[StudyRun]:
     """Every training run at ``beta``: per draw TransRL (sigmas x training seeds, the sweep's
     sigmas x the first seed, with the network's teacher; the paper's teacher run where that is
     another; the fallback run), then SAC and PPO per training seed (shared by the draws). The
-    fallback run's ``twin`` is the same run without the fallback."""
+    fallback run's ``twin`` is the same run without the fallback. With an ``incident`` every
+    run has it (``TrainConfig.incidents``)."""
     episodes = budget.train_episodes[network]
-    base = TrainConfig(episodes=episodes, beta=beta, seed=budget.train_seeds[0],
+    train_seeds = budget.seeds_of(network)
+    base = TrainConfig(episodes=episodes, beta=beta, seed=train_seeds[0],
                        n_envs=budget.n_envs, mismatch=MISMATCH[network],
                        teacher=budget.teacher, warm_start_settings=budget.warm_start,
                        sumo_iterations=budget.sumo_iterations,
-                       checkpoint_episodes=max(2, episodes // 5))
-    first = budget.train_seeds[:1]
+                       checkpoint_episodes=max(2, episodes // 5),
+                       incidents=() if incident is None else (incident,))
+    first = train_seeds[:1]
     runs = []
     for draw in draws(budget, network):
         where = beta_dir if draw is None else beta_dir / f"draw-{draw}"
         plain = with_draw(replace(base, algo="transrl"), draw)
         drawn = replace(plain, teacher_policy=budget.network_teacher(network))
-        variants = [(sigma, budget.train_seeds) for sigma in budget.network_sigmas(network, beta)]
+        variants = [(sigma, train_seeds) for sigma in budget.network_sigmas(network, beta)]
         variants += [(sigma, first) for sigma in budget.network_sigmas(network, beta, sweep=True)]
         for sigma, seeds in variants:
             for seed in seeds:
@@ -426,7 +456,7 @@ def plan_runs(budget: Budget, network: str, beta: float, beta_dir: Path) -> list
                                  where / config.label / f"seed-{config.seed}", draw,
                                  twin=twin.label))
     for algo in ("sac", "ppo"):
-        for seed in budget.train_seeds:
+        for seed in train_seeds:
             config = replace(base, algo=algo, seed=seed)
             runs.append(StudyRun(config.label, config, beta_dir / algo / f"seed-{seed}", None))
     return runs
@@ -554,33 +584,40 @@ def selection_markdown(outcomes: Sequence[tuple[float, StudyRun, Selection]]) ->
 
 
 def plan_evaluations(budget: Budget, network: str, beta_dir: Path,
-                     runs: list[StudyRun]) -> list[StudyEvaluation]:
+                     runs: list[StudyRun], incident: str | None = None
+                     ) -> list[StudyEvaluation]:
     """Without a mismatch one evaluation of everything; with one, an evaluation of the
     draw-independent policies and one per draw of pre-DSO, DSO and the TransRL runs. The
-    models before RL (:func:`before_rl_runs`) come right after the references."""
+    models before RL (:func:`before_rl_runs`) come right after the references. With an
+    ``incident`` every evaluation simulates it."""
     runs = before_rl_runs(network, runs) + runs
     refs = references(network)
     context = AssignmentContext(mismatch=MISMATCH[network], ctm_iterations=budget.ctm_iterations,
                                 sumo_iterations=budget.sumo_iterations)
+    incidents = () if incident is None else (incident,)
     all_draws = draws(budget, network)
     if all_draws == (None,):
-        return [StudyEvaluation(beta_dir / "evaluation", None, refs, tuple(runs), context)]
+        return [StudyEvaluation(beta_dir / "evaluation", None, refs, tuple(runs), context,
+                                incidents)]
     shared = StudyEvaluation(beta_dir / "evaluation-shared", None,
                              tuple(r for r in refs if r not in DRAWN_REFERENCES),
-                             tuple(run for run in runs if run.draw is None), context)
+                             tuple(run for run in runs if run.draw is None), context, incidents)
     return [shared] + [
         StudyEvaluation(beta_dir / f"draw-{draw}" / "evaluation", draw,
                         tuple(r for r in refs if r in DRAWN_REFERENCES),
                         tuple(run for run in runs if run.draw == draw),
-                        replace(context, mismatch_seed=draw))
+                        replace(context, mismatch_seed=draw), incidents)
         for draw in all_draws]
 
 
 # -- workload and wall-time estimate --------------------------------------------------------------
 
+#: anaheim: per run besides its SUMO episodes, s (worker start-up on the large network, the
+#: teacher's fit, ~500 gradient updates; estimate).
+ANAHEIM_RUN_OVERHEAD_S = 60.0
 #: Wall time per run besides its SUMO episodes, s: worker start-up, gradient updates (2 per
 #: transition x ~12 ms on two-route) and the warm start's fits (estimate, 2 cores).
-RUN_OVERHEAD_S = {"two-route": 25.0, "corridor": 20.0}
+RUN_OVERHEAD_S = {"two-route": 25.0, "corridor": 20.0, "anaheim": ANAHEIM_RUN_OVERHEAD_S}
 
 
 def sumo_workload(budget: Budget, network: str, workers: int = EvaluationConfig.workers
@@ -599,8 +636,10 @@ def sumo_workload(budget: Budget, network: str, workers: int = EvaluationConfig.
                            "validation", "selected_evaluation"), 0.0)
     runs = 0
     refs = references(network)
-    for beta in budget.betas[network]:
-        planned = plan_runs(budget, network, beta, Path("."))
+    comparisons = [(beta, incident) for incident in INCIDENTS.get(network, (None,))
+                   for beta in budget.betas[network]]
+    for beta, incident in comparisons:
+        planned = plan_runs(budget, network, beta, Path("."), incident)
         runs += len(planned)
         seeds: set[int] = set()
         checks: dict[tuple, int] = {}
@@ -616,7 +655,8 @@ def sumo_workload(budget: Budget, network: str, workers: int = EvaluationConfig.
         slots["reference"] += REFERENCE_EPISODES
         count = budget.evaluation_episodes(network, beta)
         slots["evaluation"] += sum(len(e.policies) * count / workers
-                                   for e in plan_evaluations(budget, network, Path("."), planned))
+                                   for e in plan_evaluations(budget, network, Path("."), planned,
+                                                             incident))
         selected = selection_runs(budget, network, planned)
         evaluated = {run.directory for run in before_rl_runs(network, planned)}
         slots["validation"] += len(selected) * 2 * budget.validation_episodes.get(network, 0) \
@@ -662,12 +702,25 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
     check_selection_seeds(budget, network)
     out = check_output_dir(out_dir or f"runs/reproduce-{network}-{budget_name}", out_label)
     say = log or (lambda message: None)
+    if network not in INCIDENTS:
+        return _study(network, budget, out, workers, say, steps)
+    reports = {incident: _study(network, budget, out / f"incident-{incident}", workers, say,
+                                steps, incident)
+               for incident in INCIDENTS[network]}
+    return incidents_report(network, budget, out, reports)
+
+
+def _study(network: str, budget: Budget, out: Path, workers: int, say: Callable[[str], None],
+           steps: int, incident: str | None = None) -> Path:
+    """One study (every beta and draw) in ``out``, with ``incident`` in every SUMO episode;
+    returns the path of its ``report.md``."""
     timings: dict[str, float] = {}
     all_episodes, curves, train_rows, all_runs, train_episodes = [], {}, [], [], []
     selections: list[tuple[float, StudyRun, Selection]] = []
+    tag = network if incident is None else f"{network} incident {incident}"
     for beta in budget.betas[network]:
         beta_dir = out / f"beta-{beta:g}"
-        runs = plan_runs(budget, network, beta, beta_dir)
+        runs = plan_runs(budget, network, beta, beta_dir, incident)
         all_runs += runs
         started = time.perf_counter()
         if workers > 1 and prefill_ue_checks(network, beta, runs, budget, workers,
@@ -676,7 +729,7 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
         for run in runs:
             name = _run_name(run, beta)
             finished = is_finished(run.directory, network, run.config)  # then train() reads
-            say(f"[{network}] training {name} ({run.config.episodes} episodes)"
+            say(f"[{tag}] training {name} ({run.config.episodes} episodes)"
                 + (": finished earlier, skipped" if finished else ""))
             started = time.perf_counter()
             episodes = train(network, run.config, run.directory, resume=True)
@@ -685,20 +738,21 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
             curves.setdefault(_curve_name(run, beta), []).append(episodes)
             train_rows.append(training_row(run, beta, episodes, seconds, steps))
             train_episodes.append(tag_training_episodes(run, beta, episodes))
-        for evaluation in plan_evaluations(budget, network, beta_dir, runs):
+        for evaluation in plan_evaluations(budget, network, beta_dir, runs, incident):
             count = budget.evaluation_episodes(network, beta)
             where = "" if evaluation.draw is None else f" draw={evaluation.draw}"
-            say(f"[{network} beta={beta:g}{where}] evaluating {len(evaluation.policies)} "
+            say(f"[{tag} beta={beta:g}{where}] evaluating {len(evaluation.policies)} "
                 f"policies x {count} episodes")
             config = EvaluationConfig(policies=evaluation.policies, episodes=count, beta=beta,
-                                      workers=workers, context=evaluation.context)
+                                      workers=workers, context=evaluation.context,
+                                      incidents=evaluation.incidents)
             started = time.perf_counter()
             rows = evaluate(network, config, evaluation.directory)
             timings[f"evaluate beta={beta:g}{where}"] = time.perf_counter() - started
             all_episodes.append(tag_episodes(rows, evaluation, beta,
                                              MISMATCH[network] is not None))
             if selection_runs(budget, network, evaluation.runs):
-                say(f"[{network} beta={beta:g}{where}] model selection on "
+                say(f"[{tag} beta={beta:g}{where}] model selection on "
                     f"{budget.validation_episodes[network]} validation seeds")
                 started = time.perf_counter()
                 selected, outcomes = selected_episodes(network, budget, beta, evaluation, rows,
@@ -717,7 +771,36 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
     episodes = in_table_order(episodes, order)
     return _report(network, budget, out, episodes, curves, pd.DataFrame(train_rows), all_runs,
                    timings, training_curves(pd.concat(train_episodes, ignore_index=True)),
-                   selections)
+                   selections, incident)
+
+
+def incidents_report(network: str, budget: Budget, out: Path, reports: Mapping[str, Path]
+                     ) -> Path:
+    """The study of a network with incidents (:data:`INCIDENTS`): one sub-study per incident
+    in ``out/incident-X`` (its own report and files), and in ``out`` ``summary.csv`` (every
+    sub-study's per-family table with an ``incident`` column first) and ``report.md`` (their
+    tables one after the other, linking the sub-reports). Returns its path."""
+    tables = []
+    for incident, report in reports.items():
+        table = pd.read_csv(report.parent / "summary.csv")
+        table.insert(0, "incident", incident)
+        tables.append(table)
+    atomic_write_text(out / "summary.csv", pd.concat(tables, ignore_index=True).to_csv(
+        index=False, lineterminator="\n"))
+    lines = [f"# Reproduction: {network}, budget `{budget.name}`, incidents "
+             f"{', '.join(reports)}", "",
+             "One comparison per incident scenario (the paper trains one model per incident): "
+             "every SUMO episode of a comparison (training, teacher, UE comparison, "
+             "evaluation) has the incident; the UE and pre-DSO solves and the CTM do not know "
+             "it (it exists in the true system only). `summary.csv` holds every comparison's "
+             "table with an `incident` column.", ""]
+    for incident, report in reports.items():
+        where = report.relative_to(out)
+        lines += [f"## Incident {incident} ([{where}]({where}))", "",
+                  (report.parent / "summary.md").read_text().strip(), ""]
+    path = out / "report.md"
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path
 
 
 def training_seeds(run: StudyRun) -> range:
@@ -751,20 +834,21 @@ def prefill_ue_checks(network: str, beta: float, runs: list[StudyRun], budget: B
     ran (not below :data:`PREFILL_MIN_SEEDS` seeds)."""
     seeds = sorted({seed for run in runs if run.config.ue_check for seed in training_seeds(run)})
     context = AssignmentContext(sumo_iterations=budget.sumo_iterations)
+    incidents = runs[0].config.incidents if runs else ()  # the comparison's, in every run
 
     def simulate(missing: list[int]) -> dict[int, float]:
         ttt: dict[int, float] = {}
         for first, count in contiguous(sorted(missing)):
             config = EvaluationConfig(policies=("ue",), episodes=count, seed=first, beta=beta,
-                                      workers=workers, context=context)
+                                      workers=workers, context=context, incidents=incidents)
             rows = evaluate(network, config, directory / f"seeds-{first}-{first + count - 1}")
             ttt.update(zip(rows["seed"].astype(int), rows["ttt"].astype(float), strict=True))
         return ttt
 
     if len(seeds) < PREFILL_MIN_SEEDS:
         return False
-    cached_ttt_per_seed(ue_cache_key(resolve_scenario(network), beta, budget.sumo_iterations),
-                        seeds, simulate)
+    cached_ttt_per_seed(ue_cache_key(resolve_scenario(network), beta, budget.sumo_iterations,
+                                     incidents), seeds, simulate)
     return True
 
 
@@ -1038,10 +1122,12 @@ def mean_curves(curves: dict[str, list[pd.DataFrame]]) -> dict[str, pd.DataFrame
 def _report(network: str, budget: Budget, out: Path, episodes: pd.DataFrame,
             curves: dict[str, list[pd.DataFrame]], training: pd.DataFrame,
             runs: list[StudyRun], timings: dict[str, float], curve_rows: pd.DataFrame,
-            selections: Sequence[tuple[float, StudyRun, Selection]] = ()) -> Path:
+            selections: Sequence[tuple[float, StudyRun, Selection]] = (),
+            incident: str | None = None) -> Path:
     with_draws = MISMATCH[network] is not None
     families, members = study_summaries(episodes, with_draws)
-    title = f"{network}, budget {budget.name}: TTT on common random demand"
+    where = "" if incident is None else f", incident {incident}"
+    title = f"{network}{where}, budget {budget.name}: TTT on common random demand"
     write_summary(families, out, title)
     atomic_write_text(out / "summary_seeds.csv", members.to_csv(index=False, lineterminator="\n"))
     write_episodes_csv(episodes, out / "episodes.csv")
@@ -1069,7 +1155,7 @@ def _report(network: str, budget: Budget, out: Path, episodes: pd.DataFrame,
                           interval_s=resolve_scenario(network).timing.interval)
     eval_rows = episodes.groupby("beta")["wall_seconds"].mean()
     known = [v for v in timings.values() if not math.isnan(v)]
-    lines = [f"# Reproduction: {network}, budget `{budget.name}`", "",
+    lines = [f"# Reproduction: {network}{where}, budget `{budget.name}`", "",
              *design_lines(network, budget), "",
              summary_markdown(families, title),
              *half_width_lines(families, HALF_WIDTH_TARGET, HALF_WIDTH_AT, network),
@@ -1124,7 +1210,7 @@ def design_lines(network: str, budget: Budget) -> list[str]:
     per_beta = (f"{counts}" if isinstance(counts, int)
                 else ", ".join(f"{n} at beta {b:g}" for b, n in counts.items()))
     lines = [f"Training: {budget.train_episodes[network]} episodes per run, training seeds "
-             f"{', '.join(map(str, budget.train_seeds))} for every learner (seed s: demand "
+             f"{', '.join(map(str, budget.seeds_of(network)))} for every learner (seed s: demand "
              "seeds s, s + 1, ...). Evaluation: every policy on the same demand seeds "
              f"{EvaluationConfig.seed}.. ({per_beta} episodes per policy)."]
     validation = budget.validation_episodes.get(network, 0)
@@ -1152,5 +1238,5 @@ def reference_lines(network: str) -> list[str]:
     return ["References: " + "; ".join(shown) + "."] if shown else []
 
 
-__all__ = ["BUDGETS", "Budget", "MISMATCH", "StudyEvaluation", "StudyRun", "plan_evaluations",
-           "plan_runs", "reproduce"]
+__all__ = ["BUDGETS", "INCIDENTS", "Budget", "MISMATCH", "StudyEvaluation", "StudyRun",
+           "incidents_report", "plan_evaluations", "plan_runs", "reproduce"]
