@@ -5,7 +5,12 @@
 * ``two-route`` at beta in {0.05, 0.10, 0.20}, the CTM as calibrated (its mismatch to SUMO is
   the model error);
 * ``corridor`` at beta = 0.10 with a +-10-20 % CTM mismatch (speeds and capacities), one
-  comparison per mismatch draw (:attr:`Budget.mismatch_seeds`).
+  comparison per mismatch draw (:attr:`Budget.mismatch_seeds`);
+* ``anaheim`` (the large network, mesoscopic SUMO) at beta = 0.10 under incident A and under
+  incident B (:data:`INCIDENTS`), one comparison each, run as a study of its own in
+  ``out_dir/incident-X`` (everything below holds there), and a combined ``report.md`` and
+  ``summary.csv`` (an ``incident`` column first) in ``out_dir`` (:func:`incidents_report`).
+  References UE and pre-DSO; one training seed at ``small`` and ``paper``.
 
 **Comparisons.** A comparison is (network, beta, mismatch draw): its teacher, pre-DSO and DSO
 use the same CTM and draw, whatever the training seed (the draw goes into the training runs'
@@ -254,7 +259,11 @@ class Budget:
     kept models before RL (seed 500's at the three betas, (60 + 300 + 100) / 2), and 25 runs,
     i.e. 88 / 107 / 126 min at 1.0 / 1.25 / 1.5 s per episode (82 / 99 / 117 without the
     selection; target 2 h, met up to 1.42 s per episode; measured 87 min with 24 runs and no
-    selection); corridor (no selection) 420 + 197 + 126 + 32 + 78 slots (the teacher's 126:
+    selection); anaheim (both incidents) 150 evaluation + 92 training + 20 teacher + 32
+    UE-check + 66 reference slots and 6 runs, 2.1 / 2.4 h at 20 / 23 s per meso episode
+    (:data:`ANAHEIM_SMALL`; target 3 h; the one-off pre-DSO solve, 100 CTM iterations of about
+    1.8 s, comes on top); corridor (no selection) 420 + 197 + 126 + 32 + 78 slots (the
+    teacher's 126:
     90 of imitation and rollouts, 3 draws x 12 of the check, once per draw) and 13 runs,
     161 / 175 min at 11 / 12 s per episode (target 3 h).
     """
