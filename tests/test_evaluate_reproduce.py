@@ -294,9 +294,10 @@ def test_small_budget_meets_the_half_width_rule_and_the_wall_time_targets() -> N
     # shared: ue, so-sumo, 2 x SAC, 2 x PPO; per draw: pre-dso, dso, 2 x TransRL with the
     # checked teacher, TransRL with the paper's
     assert corridor["evaluation"] == (6 + 3 * 5) * 40 / 2
-    # teacher episodes by hand: 9 TransRL runs x (6 imitation + 4 rollouts) = 90, and 3 draws
-    # x 2 candidates x 6 check episodes (the check is cached across the two training seeds)
-    assert corridor["teacher"] == 90 + 3 * 2 * 6
+    # teacher episodes by hand: 9 TransRL runs x (6 imitation + 4 rollouts) = 90, and 6 check
+    # episodes of pre-DSO per draw and of UE once (cached across training seeds and, for UE,
+    # across draws)
+    assert corridor["teacher"] == 90 + 3 * 6 + 6
     assert estimated_hours(small, "corridor", 12.0) <= 3.0
 
 

@@ -4,6 +4,8 @@ prepared teacher that imitates the winner, listed second, on two-route (real SUM
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -13,8 +15,7 @@ from transrl_sumo.policies.rollout import run_episode
 from transrl_sumo.rl.teacher import TeacherConfig
 from transrl_sumo.rl.teacher_choice import (
     CHECK_SEED0,
-    cached_check,
-    check_cache_key,
+    candidate_cache_key,
     check_seeds,
     check_teachers,
     teacher_candidates,
@@ -24,6 +25,18 @@ from transrl_sumo.rl.warm_start import prepare_teacher, teacher_context, teacher
 from transrl_sumo.scenario import load_scenario, resolve_scenario
 from transrl_sumo.settings import SettingError
 from transrl_sumo.sumo import EnvConfig, RoutingEnv
+
+
+class _Refusing:
+    """A policy that fails the test when an episode runs it."""
+
+    name = "refusing"
+
+    def reset(self, scenario, info) -> None:
+        pytest.fail("a cached candidate was run again")
+
+    def ratios(self, interval, observation):
+        pytest.fail("a cached candidate was run again")
 
 
 def test_candidates_and_their_rules() -> None:
@@ -91,11 +104,18 @@ def test_the_prepared_teacher_imitates_the_candidate_that_won_the_check() -> Non
     env = RoutingEnv(scenario, env_config)
     try:
         context = teacher_context(config)
-        key = check_cache_key(env.scenario, env_config, ("shortest", "pre-dso"), context,
-                              list(check.seeds))
-        assert cached_check(key, lambda: pytest.fail("the check ran again")) == check
-        other = check_cache_key(env.scenario, EnvConfig(beta=0.2), ("shortest", "pre-dso"),
-                                context, list(check.seeds))
-        assert other != key  # another demand variation is another check
+        keys = {name: candidate_cache_key(env.scenario, env_config, name, context,
+                                          list(check.seeds)) for name in check.ttt}
+        refusing = {name: _Refusing() for name in check.ttt}  # fails if it is ever run
+        assert check_teachers(env, refusing, list(check.seeds), keys) == check
+        other = candidate_cache_key(env.scenario, EnvConfig(beta=0.2), "pre-dso", context,
+                                    list(check.seeds))
+        assert other != keys["pre-dso"]  # another demand variation is another check
+        # another mismatch draw changes pre-DSO's key, not the shortest path's
+        drawn = replace(context, mismatch=(0.1, 0.2), mismatch_seed=1)
+        assert candidate_cache_key(env.scenario, env_config, "shortest", drawn,
+                                   list(check.seeds)) == keys["shortest"]
+        assert candidate_cache_key(env.scenario, env_config, "pre-dso", drawn,
+                                   list(check.seeds)) != keys["pre-dso"]
     finally:
         env.close()

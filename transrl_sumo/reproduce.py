@@ -116,7 +116,7 @@ from transrl_sumo.rl.warm_start import (
     INITIAL_MODEL,
     WarmStartConfig,
     teacher_check_episodes,
-    teacher_check_identity,
+    teacher_check_identities,
     teacher_episodes,
     warm_start_on,
 )
@@ -262,10 +262,9 @@ class Budget:
     selection); anaheim (both incidents) 150 evaluation + 92 training + 20 teacher + 32
     UE-check + 66 reference slots and 6 runs, 2.1 / 2.4 h at 20 / 23 s per meso episode
     (:data:`ANAHEIM_SMALL`; target 3 h; the one-off pre-DSO solve, 100 CTM iterations of about
-    1.8 s, comes on top); corridor (no selection) 420 + 197 + 126 + 32 + 78 slots (the
-    teacher's 126:
-    90 of imitation and rollouts, 3 draws x 12 of the check, once per draw) and 13 runs,
-    161 / 175 min at 11 / 12 s per episode (target 3 h).
+    1.8 s, comes on top); corridor (no selection) 420 + 197 + 114 + 32 + 78 slots (the
+    teacher's 114: 90 of imitation and rollouts; the check's 6 pre-DSO episodes per draw and 6
+    UE episodes once) and 13 runs, 159 / 173 min at 11 / 12 s per episode (target 3 h).
     """
 
     name: str
@@ -647,19 +646,19 @@ def sumo_workload(budget: Budget, network: str, workers: int = EvaluationConfig.
     refs = references(network)
     comparisons = [(beta, incident) for incident in INCIDENTS.get(network, (None,))
                    for beta in budget.betas[network]]
+    checks: dict[tuple, int] = {}
     for beta, incident in comparisons:
         planned = plan_runs(budget, network, beta, Path("."), incident)
         runs += len(planned)
         seeds: set[int] = set()
-        checks: dict[tuple, int] = {}
         for run in planned:
             config = run.config
             slots["training"] += len(training_seeds(run)) / config.n_envs
             slots["teacher"] += teacher_episodes(config) - teacher_check_episodes(config)
-            if teacher_check_episodes(config):  # cached: once per comparison, not per seed
-                checks[teacher_check_identity(config)] = teacher_check_episodes(config)
+            if teacher_check_episodes(config):  # cached per candidate, not per training seed
+                checks.update(dict.fromkeys(teacher_check_identities(config),
+                                            config.teacher.check_episodes))
             seeds |= set(training_seeds(run))
-        slots["teacher"] += sum(checks.values())
         slots["ue_check"] += len(seeds) / workers  # prefill_ue_checks
         slots["reference"] += REFERENCE_EPISODES
         count = budget.evaluation_episodes(network, beta)
@@ -672,6 +671,7 @@ def sumo_workload(budget: Budget, network: str, workers: int = EvaluationConfig.
             / workers
         slots["selected_evaluation"] += sum(  # at most: every kept model is the one before RL
             count / workers for run in selected if run.directory not in evaluated)
+    slots["teacher"] += sum(checks.values())
     slots["reference"] += budget.sumo_iterations * (1 + ("so-sumo" in refs)) \
         + AssignmentContext().sumo_iterations  # the reward baseline's own UE solve
     return {**slots, "runs": float(runs)}

@@ -14,10 +14,11 @@ narrow teacher keeps TransRL there (every training episode worse than UE). A dep
 check the model's guidance against the true system before trusting it; with ``ue`` among the
 candidates the teacher is never worse than no control on the check seeds.
 
-The check depends on the scenario, the environment's demand variation, incidents and SUMO
-options, the candidates and their assignment settings and the seeds, not on the training seed:
-it is cached (``teacher_checks/`` in :mod:`transrl_sumo.cache`), so the runs of one comparison
-that differ only in their training seed run it once.
+A candidate's TTT on the check seeds depends on the scenario, the environment's demand
+variation, incidents and SUMO options, the candidate and the assignment settings it uses (the
+CTM mismatch only for pre-DSO and DSO) and the seeds, not on the training seed: each is cached
+(``teacher_checks/`` in :mod:`transrl_sumo.cache`), so the runs of one comparison that differ
+only in their training seed run the check once, and UE is run once for all mismatch draws.
 
 The check seeds lie between the imitation seeds (``teacher.IMITATION_SEED0`` + fewer than
 1000) and the teacher rollouts' (``warm_start.TEACHER_ROLLOUT_SEED0``), disjoint from the
@@ -34,7 +35,7 @@ import numpy as np
 
 from transrl_sumo.assignment import SOLVER_VERSION
 from transrl_sumo.cache import cache_key, read_json, write_json
-from transrl_sumo.policies import AssignmentContext, RoutingPolicy
+from transrl_sumo.policies import SOLVED_POLICIES, AssignmentContext, RoutingPolicy
 from transrl_sumo.policies.rollout import run_episode
 from transrl_sumo.scenario.fingerprint import scenario_fingerprint
 from transrl_sumo.scenario.model import Scenario
@@ -106,47 +107,58 @@ class TeacherCheck:
                               for name, values in self.ttt.items()}}
 
 
-def check_teachers(env: RoutingEnv, policies: Mapping[str, RoutingPolicy],
-                   seeds: list[int]) -> TeacherCheck:
-    """Run every candidate exactly on ``seeds`` in ``env``; choose the lowest mean TTT (ties:
-    the first in ``policies``' order)."""
+def check_teachers(env: RoutingEnv, policies: Mapping[str, RoutingPolicy], seeds: list[int],
+                   keys: Mapping[str, str] | None = None) -> TeacherCheck:
+    """Run every candidate exactly on ``seeds`` in ``env`` (with ``keys``, per candidate its
+    :func:`candidate_cache_key`: a cached candidate is not run); choose the lowest mean TTT
+    (ties: the first in ``policies``' order)."""
     if not seeds:
         raise ValueError("the teacher check needs at least one episode")
-    ttt = {name: tuple(run_episode(env, policy, seed, index).ttt
-                       for index, seed in enumerate(seeds))
-           for name, policy in policies.items()}
+    ttt = {}
+    for name, policy in policies.items():
+        def run(policy: RoutingPolicy = policy) -> tuple[float, ...]:
+            return tuple(run_episode(env, policy, seed, index).ttt
+                         for index, seed in enumerate(seeds))
+        ttt[name] = run() if keys is None else cached_ttt(keys[name], seeds, run)
     chosen = min(ttt, key=lambda name: float(np.mean(ttt[name])))  # min keeps the first tie
     return TeacherCheck(tuple(seeds), ttt, chosen)
 
 
-def check_cache_key(scenario: Scenario, env_config: EnvConfig, candidates: tuple[str, ...],
-                    context: AssignmentContext, seeds: list[int]) -> str:
-    """Cache key of a check: everything its TTT depend on (the reward does not)."""
+def candidate_context(name: str, context: AssignmentContext) -> dict[str, Any]:
+    """The assignment settings candidate ``name`` depends on: all of ``context`` but the CTM
+    mismatch, which only the policies solved on the mismatched CTM (pre-DSO, DSO) use."""
+    settings = asdict(context)
+    mismatched = SOLVED_POLICIES[name][2] if name in SOLVED_POLICIES else name == "dso"
+    if not mismatched:
+        del settings["mismatch"], settings["mismatch_seed"]
+    return settings
+
+
+def candidate_cache_key(scenario: Scenario, env_config: EnvConfig, name: str,
+                        context: AssignmentContext, seeds: list[int]) -> str:
+    """Cache key of one candidate's TTT on the check seeds: everything they depend on (the
+    reward does not)."""
     payload = {"scenario": scenario_fingerprint(scenario), "beta": env_config.beta,
                "incidents": list(env_config.incidents), "sumo": asdict(env_config.sumo),
-               "candidates": list(candidates), "context": asdict(context),
+               "candidate": name, "context": candidate_context(name, context),
                "seeds": list(seeds), "solver": SOLVER_VERSION}
     return cache_key(TEACHER_CHECKS, payload)
 
 
-def _encode(check: TeacherCheck) -> dict[str, Any]:
-    return {"seeds": list(check.seeds), "ttt": {k: list(v) for k, v in check.ttt.items()},
-            "chosen": check.chosen}
-
-
-def _decode(data: Any) -> TeacherCheck:
-    ttt = {str(k): tuple(float(t) for t in v) for k, v in data["ttt"].items()}
+def _decode(data: Any) -> tuple[tuple[int, ...], tuple[float, ...]]:
     seeds = tuple(int(s) for s in data["seeds"])
-    if not ttt or any(len(v) != len(seeds) for v in ttt.values()) or data["chosen"] not in ttt:
-        raise ValueError("a teacher check with mismatched candidates or seeds")
-    return TeacherCheck(seeds, ttt, str(data["chosen"]))
+    ttt = tuple(float(t) for t in data["ttt"])
+    if len(seeds) != len(ttt):
+        raise ValueError("a teacher check entry with as many TTT as seeds")
+    return seeds, ttt
 
 
-def cached_check(key: str, run: Callable[[], TeacherCheck]) -> TeacherCheck:
-    """The check stored under ``key``, or ``run()`` stored there."""
+def cached_ttt(key: str, seeds: list[int], run: Callable[[], tuple[float, ...]]
+               ) -> tuple[float, ...]:
+    """The candidate's TTT on ``seeds`` stored under ``key``, or ``run()`` stored there."""
     stored = read_json(TEACHER_CHECKS, key, _decode)
-    if stored is not None:
-        return stored
-    check = run()
-    write_json(TEACHER_CHECKS, key, _encode(check))
-    return check
+    if stored is not None and stored[0] == tuple(seeds):
+        return stored[1]
+    ttt = run()
+    write_json(TEACHER_CHECKS, key, {"seeds": list(seeds), "ttt": list(ttt)})
+    return ttt

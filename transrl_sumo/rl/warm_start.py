@@ -77,8 +77,8 @@ from transrl_sumo.rl.teacher import (
 )
 from transrl_sumo.rl.teacher_choice import (
     TeacherCheck,
-    cached_check,
-    check_cache_key,
+    candidate_cache_key,
+    candidate_context,
     check_seeds,
     check_teachers,
     teacher_candidates,
@@ -174,12 +174,13 @@ def teacher_check_episodes(config: TrainConfig) -> int:
         if needs_teacher(config) and candidates > 1 else 0
 
 
-def teacher_check_identity(config: TrainConfig) -> tuple:
-    """What the teacher's check of a run depends on among its settings (not the training
-    seed): runs with equal identities share one cached check."""
-    return (config.teacher_policy, config.mismatch, config.mismatch_seed,
-            config.sumo_iterations, config.teacher.check_episodes, config.beta,
-            config.incidents, config.sumo_mode, config.guidance)
+def teacher_check_identities(config: TrainConfig) -> list[tuple]:
+    """Per candidate of the teacher's check, what its episodes depend on among the run's
+    settings (not the training seed): runs sharing an identity share its cached episodes."""
+    context = teacher_context(config)
+    return [(name, json.dumps(candidate_context(name, context), default=str),
+             config.teacher.check_episodes, config.beta, config.incidents, config.sumo_mode,
+             config.guidance) for name in teacher_candidates(config.teacher_policy)]
 
 
 def teacher_episodes(config: TrainConfig) -> int:
@@ -269,9 +270,10 @@ def choose_teacher_policy(env: RoutingEnv, scenario: Scenario, config: TrainConf
         (name, policy), = policies.items()
         return name, policy, None
     seeds = check_seeds(config.teacher.check_episodes)
-    key = check_cache_key(env.scenario, env_config, tuple(policies), teacher_context(config),
-                          seeds)
-    check = cached_check(key, lambda: check_teachers(env, policies, seeds))
+    context = teacher_context(config)
+    keys = {name: candidate_cache_key(env.scenario, env_config, name, context, seeds)
+            for name in policies}
+    check = check_teachers(env, policies, seeds, keys)
     return check.chosen, policies[check.chosen], check
 
 
