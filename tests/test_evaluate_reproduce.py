@@ -381,7 +381,8 @@ def test_the_anaheim_study_is_one_comparison_per_incident(tmp_path: Path) -> Non
         sub.mkdir()
         pd.DataFrame({"policy": ["ue", "pre-dso"], "mean_ttt_veh_h": [ttt, ttt - 1]}).to_csv(
             sub / "summary.csv", index=False)
-        (sub / "summary.md").write_text(f"| policy | mean |\n|---|---|\n| ue | {ttt} |\n")
+        (sub / "summary.md").write_text(f"## anaheim, incident {incident}\n\n| policy | mean |\n"
+                                        f"|---|---|\n| ue | {ttt} |\n")
         reports[incident] = sub / "report.md"
     report = incidents_report("anaheim", small, tmp_path, reports)
     combined = pd.read_csv(tmp_path / "summary.csv")
@@ -390,3 +391,4 @@ def test_the_anaheim_study_is_one_comparison_per_incident(tmp_path: Path) -> Non
     text = report.read_text()
     assert text.index("## Incident A (") < text.index("| ue | 12000.0 |") \
         < text.index("## Incident B (") < text.index("| ue | 11000.0 |")
+    assert "## anaheim, incident" not in text  # the sub-tables' own titles are dropped

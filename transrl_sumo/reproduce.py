@@ -805,8 +805,10 @@ def incidents_report(network: str, budget: Budget, out: Path, reports: Mapping[s
              "table with an `incident` column.", ""]
     for incident, report in reports.items():
         where = report.relative_to(out)
-        lines += [f"## Incident {incident} ([{where}]({where}))", "",
-                  (report.parent / "summary.md").read_text().strip(), ""]
+        table = (report.parent / "summary.md").read_text().strip().splitlines()
+        if table and table[0].startswith("#"):  # its own title: the heading below says it
+            table = table[1:]
+        lines += [f"## Incident {incident} ([{where}]({where}))", *table, ""]
     path = out / "report.md"
     atomic_write_text(path, "\n".join(lines) + "\n")
     return path
