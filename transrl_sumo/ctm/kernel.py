@@ -17,12 +17,17 @@ paths. Each step:
    the node's turn capacities, if it has any (:class:`MovementArrays`,
    :func:`~transrl_sumo.ctm.node_model.capped_node_flows`);
 4. each boundary flow is split over paths by their occupancy share of the upstream cell, which
-   keeps the paths' order (FIFO) at diverges; a slot's share goes to the slot of the same path in
-   the downstream cell (``SlotArrays.next``), or arrives at a sink;
+   keeps the paths' order (FIFO) at diverges; a slot's share is stored with the slot it leaves
+   and taken from there by the slot of the same path in the downstream cell (the inverse of
+   ``SlotArrays.next``), or arrives at a sink;
 5. all flows are applied at once (explicit scheme) and cumulative counts are recorded: link by
    link, its last cell first, so that a cell's update can read the old state of the cell
    upstream of it in place; a cell across whose boundaries nothing moved is left as it is, and
    every cell's total is summed once, when it changes (in path order, as the dense kernel did).
+   Inside a link the slot update and the cell's sum are two loops (the first is vectorised, with
+   each slot's arithmetic unchanged). Updating a cell by flows of exactly 0.0 changes no bit, so
+   the flags that let a cell be skipped may be conservative (every outgoing cell of a node with
+   demand is updated).
 
 Work per step is about one pass over the slots of the paths that carry demand (the loader drops
 the others, :func:`~transrl_sumo.ctm.loading.only_paths_with_demand`) plus the node model.
@@ -162,11 +167,14 @@ def run_ctm(arrays, departures, n_steps, record_cells):
     n_nodes = node_in_ptr.shape[0] - 1
     n_slots = slot_path.shape[0]
     n = np.zeros(n_slots)
-    # flows across nodes, per slot (out of a link's last cell / queue, into a first cell)
-    node_outflow = np.zeros(n_slots)
-    node_inflow = np.zeros(n_slots)
+    # node flow out of each slot of a link's last cell / queue this step (0.0 elsewhere); the
+    # slot of the same path downstream takes it from there (``previous``); entry n_slots is 0.0
+    node_outflow = np.zeros(n_slots + 1)
+    previous = previous_slots(slot_next)
+    sink_slots = np.flatnonzero(slot_next < 0)  # the last slot of every path
+    outflow_set = np.zeros(n_cells, dtype=np.bool_)  # node_outflow of the cell may be nonzero
     node_out_of = np.zeros(n_cells, dtype=np.bool_)  # cell has a node outflow this step
-    node_into = np.zeros(n_cells, dtype=np.bool_)  # cell has a node inflow this step
+    node_into = np.zeros(n_cells, dtype=np.bool_)  # cell may have a node inflow this step
     share_down = np.zeros(n_cells)  # share of the cell crossing its within-link boundary
     flows_down = np.zeros(n_cells, dtype=np.bool_)  # ... if it carries a flow this step
     total = np.zeros(n_cells)
@@ -200,6 +208,7 @@ def run_ctm(arrays, departures, n_steps, record_cells):
     flows_buf = np.zeros((max_in, max_out))
     demand_buf = np.zeros((max_in, max_out))
     movement_buf = np.full((max_in, max_out), np.inf)
+    denominator_buf = np.zeros(max_out)
     step = 0
     for step in range(n_steps):
         entered[step + 1] = entered[step]
@@ -252,6 +261,8 @@ def run_ctm(arrays, departures, n_steps, record_cells):
                 if total[ci] > EPS and sending[ci] > EPS:
                     any_demand = True
             if not any_demand:
+                for ii in range(n_in):
+                    clear_outflow(node_in[i0 + ii], slot_ptr, outflow_set, node_outflow)
                 continue
             upstream_congested = False
             for ii in range(n_in):
@@ -272,10 +283,8 @@ def run_ctm(arrays, departures, n_steps, record_cells):
                     turning_buf[ii, jj] = 0.0
                 if total[ci] > EPS and sending[ci] > EPS:
                     sending_buf[ii] = sending[ci]
-                    # an empty slot would add an exact 0.0: skip its division
-                    for i in range(slot_ptr[ci], slot_ptr[ci + 1]):
-                        if n[i] > 0.0:
-                            turning_buf[ii, slot_turn[i]] += n[i] / total[ci]
+                    b0, b1 = slot_ptr[ci], slot_ptr[ci + 1]
+                    add_turning(n[b0:b1], slot_turn[b0:b1], total[ci], turning_buf[ii])
             m0 = node_movement_ptr[k]
             capped = node_movement_ptr[k + 1] > m0
             if n_in == 1 and n_out == 1:
@@ -298,20 +307,21 @@ def run_ctm(arrays, departures, n_steps, record_cells):
             for ii in range(n_in):
                 ci = node_in[i0 + ii]
                 if sending_buf[ii] <= 0.0:
+                    clear_outflow(ci, slot_ptr, outflow_set, node_outflow)
                     continue
                 node_out_of[ci] = True
-                for i in range(slot_ptr[ci], slot_ptr[ci + 1]):
-                    if n[i] <= 0.0:
-                        continue
-                    jj = slot_turn[i]
-                    f = flows_buf[ii, jj] * n[i] / (turning_buf[ii, jj] * total[ci])
-                    node_outflow[i] += f
-                    target = slot_next[i]
-                    if target < 0:
-                        arrived[step + 1, slot_path[i]] += f
-                    else:
-                        node_inflow[target] += f
-                        node_into[node_out[j0 + jj]] = True
+                outflow_set[ci] = True
+                for jj in range(n_out):
+                    denominator_buf[jj] = turning_buf[ii, jj] * total[ci]
+                b0, b1 = slot_ptr[ci], slot_ptr[ci + 1]
+                split_outflow(n[b0:b1], slot_turn[b0:b1], flows_buf[ii], denominator_buf,
+                              node_outflow[b0:b1])
+            # (every outgoing cell: one that gets nothing is updated by 0.0, which changes no bit)
+            for jj in range(n_out):
+                if node_out[j0 + jj] >= 0:
+                    node_into[node_out[j0 + jj]] = True
+        for i in sink_slots:
+            arrived[step + 1, slot_path[i]] += node_outflow[i]
         # 5. apply and count, link by link from its last cell up: a cell's update reads the
         # old state of the cell upstream of it, whose slots line up with its own (offset up)
         for link in range(n_links):
@@ -326,25 +336,21 @@ def run_ctm(arrays, departures, n_steps, record_cells):
                 # a share of 0.0 adds an exact 0.0: the same as no flow
                 share_in = share_down[c - 1] if c > first and into else 0.0
                 share_out = share_down[c] if c < last and out_of else 0.0
-                s = 0.0
                 if first < c < last:  # inside a link: no node flows, no counts
-                    for i in range(b0, b1):
-                        value = n[i] + n[i + up] * share_in - n[i] * share_out
-                        n[i] = value if value > 0.0 else 0.0
-                        s += n[i]
-                    total[c] = s
+                    cell = n[b0:b1]
+                    move_inside(cell, n[b0 + up:b1 + up], share_in, share_out)
+                    total[c] = ordered_sum(cell)
                     continue
+                s = 0.0
                 in_c = 0.0
                 out_c = 0.0
                 for i in range(b0, b1):
                     if c == first:
-                        f_in = node_inflow[i]
-                        node_inflow[i] = 0.0
+                        f_in = node_outflow[previous[i]]
                     else:
                         f_in = n[i + up] * share_in
                     if c == last:
                         f_out = node_outflow[i]
-                        node_outflow[i] = 0.0
                     else:
                         f_out = n[i] * share_out
                     value = n[i] + f_in - f_out
@@ -364,3 +370,63 @@ def run_ctm(arrays, departures, n_steps, record_cells):
     else:
         step = n_steps
     return entered, exited, arrived, step, occupancy
+
+
+@njit(cache=True, error_model="numpy")
+def move_inside(cell, upstream, share_in, share_out):
+    """One step of a cell inside a link, in place: every slot gains ``share_in`` of the same
+    path's slot in ``upstream`` (the cell before it, old values) and loses ``share_out`` of its
+    own, clipped at 0 (a rounding guard). Both are (width,) views, veh; shares are 0.0 when
+    nothing crosses. No sum here, so the loop is vectorised (each slot's arithmetic unchanged).
+    """
+    for q in range(cell.shape[0]):
+        value = cell[q] + upstream[q] * share_in - cell[q] * share_out
+        cell[q] = value if value > 0.0 else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def ordered_sum(values):
+    """Sum of ``values`` in index order (the order every cell total is defined by), veh."""
+    s = 0.0
+    for q in range(values.shape[0]):
+        s += values[q]
+    return s
+
+
+@njit(cache=True)
+def previous_slots(next_slot):
+    """(S,) the slot each slot's vehicles come from (same path, the cell before), or S for
+    the slots of origin queues (filled by departures)."""
+    n_slots = next_slot.shape[0]
+    previous = np.full(n_slots, n_slots, dtype=np.int64)
+    for i in range(n_slots):
+        if next_slot[i] >= 0:
+            previous[next_slot[i]] = i
+    return previous
+
+
+@njit(cache=True, error_model="numpy")
+def add_turning(cell, turns, total, turning):
+    """Add the occupancy shares ``cell[q] / total`` of one incoming cell's slots (veh / veh) to
+    ``turning[turns[q]]``, in slot order; an empty slot would add an exact 0.0 (skipped)."""
+    for q in range(cell.shape[0]):
+        if cell[q] > 0.0:
+            turning[turns[q]] += cell[q] / total
+
+
+@njit(cache=True, error_model="numpy")
+def split_outflow(cell, turns, flows, denominators, out):
+    """Each slot's share of its turn's flow, ``flows[t] * cell[q] / denominators[t]`` (veh per
+    step) with t = ``turns[q]`` and ``denominators[t]`` = turning fraction x cell total, into
+    ``out`` (0.0 for an empty slot)."""
+    for q in range(cell.shape[0]):
+        t = turns[q]
+        out[q] = flows[t] * cell[q] / denominators[t] if cell[q] > 0.0 else 0.0
+
+
+@njit(cache=True)
+def clear_outflow(cell, slot_ptr, outflow_set, node_outflow):
+    """Zero the node outflow of ``cell``'s slots if a previous step set it."""
+    if outflow_set[cell]:
+        node_outflow[slot_ptr[cell]:slot_ptr[cell + 1]] = 0.0
+        outflow_set[cell] = False
