@@ -104,18 +104,17 @@ def test_the_prepared_teacher_imitates_the_candidate_that_won_the_check() -> Non
     env = RoutingEnv(scenario, env_config)
     try:
         context = teacher_context(config)
-        keys = {name: candidate_cache_key(env.scenario, env_config, name, context,
-                                          list(check.seeds)) for name in check.ttt}
+        keys = {name: candidate_cache_key(env.scenario, env_config, name, context)
+                for name in check.ttt}
         refusing = {name: _Refusing() for name in check.ttt}  # fails if it is ever run
         assert check_teachers(env, refusing, list(check.seeds), keys) == check
-        other = candidate_cache_key(env.scenario, EnvConfig(beta=0.2), "pre-dso", context,
-                                    list(check.seeds))
+        other = candidate_cache_key(env.scenario, EnvConfig(beta=0.2), "pre-dso", context)
         assert other != keys["pre-dso"]  # another demand variation is another check
         # another mismatch draw changes pre-DSO's key, not the shortest path's
         drawn = replace(context, mismatch=(0.1, 0.2), mismatch_seed=1)
-        assert candidate_cache_key(env.scenario, env_config, "shortest", drawn,
-                                   list(check.seeds)) == keys["shortest"]
-        assert candidate_cache_key(env.scenario, env_config, "pre-dso", drawn,
-                                   list(check.seeds)) != keys["pre-dso"]
+        assert candidate_cache_key(env.scenario, env_config, "shortest", drawn) \
+            == keys["shortest"]
+        assert candidate_cache_key(env.scenario, env_config, "pre-dso", drawn) \
+            != keys["pre-dso"]
     finally:
         env.close()

@@ -6,6 +6,8 @@ Layout under :func:`cache_root` (one folder per *kind*)::
     nets/<key>/network.net.xml.sha256   its SHA-256, written after it
     solutions/<key>.json                DTA solutions (assignment)
     ue_episodes/<key>.json              UE TTT per episode seed (policies.ue_reference)
+    teacher_checks/<key>.json           a teacher candidate's TTT per check seed
+                                        (rl.teacher_choice, same format)
     reward_baselines/<key>.json         reward baseline Fbar (policies.reward_reference)
 
 Keys come from :func:`cache_key` only: the SHA-256 of canonical JSON holding the kind,

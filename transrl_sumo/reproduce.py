@@ -115,9 +115,10 @@ from transrl_sumo.rl.training import TrainConfig, is_finished, train
 from transrl_sumo.rl.warm_start import (
     INITIAL_MODEL,
     WarmStartConfig,
+    needs_teacher,
     teacher_check_episodes,
     teacher_check_identities,
-    teacher_episodes,
+    teacher_rollout_episodes,
     warm_start_on,
 )
 from transrl_sumo.scenario.registry import resolve_scenario
@@ -654,7 +655,8 @@ def sumo_workload(budget: Budget, network: str, workers: int = EvaluationConfig.
         for run in planned:
             config = run.config
             slots["training"] += len(training_seeds(run)) / config.n_envs
-            slots["teacher"] += teacher_episodes(config) - teacher_check_episodes(config)
+            slots["teacher"] += (config.teacher.episodes if needs_teacher(config) else 0) \
+                + teacher_rollout_episodes(config)
             if teacher_check_episodes(config):  # cached per candidate, not per training seed
                 checks.update(dict.fromkeys(teacher_check_identities(config),
                                             config.teacher.check_episodes))

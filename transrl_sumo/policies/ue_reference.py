@@ -47,19 +47,21 @@ def ue_cache_key(scenario: Scenario, beta: float, sumo_iterations: int,
 
 
 def cached_ttt_per_seed(key: str, seeds: Iterable[int],
-                        simulate: Callable[[list[int]], dict[int, float]]) -> dict[int, float]:
-    """TTT (veh·s) per seed from the ``ue_episodes`` entry ``key``; ``simulate`` the rest.
+                        simulate: Callable[[list[int]], dict[int, float]],
+                        kind: str = UE_EPISODES) -> dict[int, float]:
+    """TTT (veh·s) per seed from the entry ``key`` of ``kind`` (UE's by default; the
+    teacher's check keeps its candidates' the same way); ``simulate`` the rest.
 
     ``simulate(missing)`` returns the TTT of each missing seed; it runs outside the entry's
     lock, and its results are merged into the entry under the lock (keeping seeds that other
     processes added meanwhile).
     """
     seeds = [int(s) for s in seeds]
-    known = read_json(UE_EPISODES, key, _decode) or {}
+    known = read_json(kind, key, _decode) or {}
     missing = [s for s in dict.fromkeys(seeds) if s not in known]
     if missing:
         fresh = simulate(missing)
-        known = update_json(UE_EPISODES, key,
+        known = update_json(kind, key,
                             lambda current: _encode({**(current or {}), **fresh}), _decode)
     return {s: known[s] for s in seeds}
 

@@ -16,9 +16,11 @@ candidates the teacher is never worse than no control on the check seeds.
 
 A candidate's TTT on the check seeds depends on the scenario, the environment's demand
 variation, incidents and SUMO options, the candidate and the assignment settings it uses (the
-CTM mismatch only for pre-DSO and DSO) and the seeds, not on the training seed: each is cached
-(``teacher_checks/`` in :mod:`transrl_sumo.cache`), so the runs of one comparison that differ
-only in their training seed run the check once, and UE is run once for all mismatch draws.
+CTM mismatch only for pre-DSO and DSO) and the seed, not on the training seed: each is cached
+per seed (``teacher_checks/`` in :mod:`transrl_sumo.cache`, by the per-seed cache of UE's
+episodes, :func:`~transrl_sumo.policies.ue_reference.cached_ttt_per_seed`), so the runs of one
+comparison that differ only in their training seed run the check once, and UE is run once for
+all mismatch draws.
 
 The check seeds lie between the imitation seeds (``teacher.IMITATION_SEED0`` + fewer than
 1000) and the teacher rollouts' (``warm_start.TEACHER_ROLLOUT_SEED0``), disjoint from the
@@ -34,9 +36,10 @@ from typing import Any
 import numpy as np
 
 from transrl_sumo.assignment import SOLVER_VERSION
-from transrl_sumo.cache import cache_key, read_json, write_json
+from transrl_sumo.cache import cache_key
 from transrl_sumo.policies import SOLVED_POLICIES, AssignmentContext, RoutingPolicy
 from transrl_sumo.policies.rollout import run_episode
+from transrl_sumo.policies.ue_reference import cached_ttt_per_seed
 from transrl_sumo.scenario.fingerprint import scenario_fingerprint
 from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
@@ -116,10 +119,12 @@ def check_teachers(env: RoutingEnv, policies: Mapping[str, RoutingPolicy], seeds
         raise ValueError("the teacher check needs at least one episode")
     ttt = {}
     for name, policy in policies.items():
-        def run(policy: RoutingPolicy = policy) -> tuple[float, ...]:
-            return tuple(run_episode(env, policy, seed, index).ttt
-                         for index, seed in enumerate(seeds))
-        ttt[name] = run() if keys is None else cached_ttt(keys[name], seeds, run)
+        def run(missing: list[int], policy: RoutingPolicy = policy) -> dict[int, float]:
+            return {seed: run_episode(env, policy, seed, seeds.index(seed)).ttt
+                    for seed in missing}
+        per_seed = (run(seeds) if keys is None
+                    else cached_ttt_per_seed(keys[name], seeds, run, TEACHER_CHECKS))
+        ttt[name] = tuple(per_seed[seed] for seed in seeds)
     chosen = min(ttt, key=lambda name: float(np.mean(ttt[name])))  # min keeps the first tie
     return TeacherCheck(tuple(seeds), ttt, chosen)
 
@@ -135,30 +140,12 @@ def candidate_context(name: str, context: AssignmentContext) -> dict[str, Any]:
 
 
 def candidate_cache_key(scenario: Scenario, env_config: EnvConfig, name: str,
-                        context: AssignmentContext, seeds: list[int]) -> str:
-    """Cache key of one candidate's TTT on the check seeds: everything they depend on (the
-    reward does not)."""
+                        context: AssignmentContext) -> str:
+    """Cache key of one candidate's TTT per check seed (an entry of
+    :func:`~transrl_sumo.policies.ue_reference.cached_ttt_per_seed`): everything they depend
+    on (the reward does not)."""
     payload = {"scenario": scenario_fingerprint(scenario), "beta": env_config.beta,
                "incidents": list(env_config.incidents), "sumo": asdict(env_config.sumo),
                "candidate": name, "context": candidate_context(name, context),
-               "seeds": list(seeds), "solver": SOLVER_VERSION}
+               "solver": SOLVER_VERSION}
     return cache_key(TEACHER_CHECKS, payload)
-
-
-def _decode(data: Any) -> tuple[tuple[int, ...], tuple[float, ...]]:
-    seeds = tuple(int(s) for s in data["seeds"])
-    ttt = tuple(float(t) for t in data["ttt"])
-    if len(seeds) != len(ttt):
-        raise ValueError("a teacher check entry with as many TTT as seeds")
-    return seeds, ttt
-
-
-def cached_ttt(key: str, seeds: list[int], run: Callable[[], tuple[float, ...]]
-               ) -> tuple[float, ...]:
-    """The candidate's TTT on ``seeds`` stored under ``key``, or ``run()`` stored there."""
-    stored = read_json(TEACHER_CHECKS, key, _decode)
-    if stored is not None and stored[0] == tuple(seeds):
-        return stored[1]
-    ttt = run()
-    write_json(TEACHER_CHECKS, key, {"seeds": list(seeds), "ttt": list(ttt)})
-    return ttt

@@ -183,13 +183,6 @@ def teacher_check_identities(config: TrainConfig) -> list[tuple]:
              config.guidance) for name in teacher_candidates(config.teacher_policy)]
 
 
-def teacher_episodes(config: TrainConfig) -> int:
-    """SUMO episodes of a run before its training episodes: the teacher's check, imitation
-    and rollouts."""
-    imitation = config.teacher.episodes if needs_teacher(config) else 0
-    return teacher_check_episodes(config) + imitation + teacher_rollout_episodes(config)
-
-
 def sumo_episode_counts(config: TrainConfig, choice: AlgorithmChoice, steps_per_episode: int,
                         training_episodes: int) -> dict[str, Any]:
     """Every SUMO episode of a run, by purpose.
@@ -271,7 +264,7 @@ def choose_teacher_policy(env: RoutingEnv, scenario: Scenario, config: TrainConf
         return name, policy, None
     seeds = check_seeds(config.teacher.check_episodes)
     context = teacher_context(config)
-    keys = {name: candidate_cache_key(env.scenario, env_config, name, context, seeds)
+    keys = {name: candidate_cache_key(env.scenario, env_config, name, context)
             for name in policies}
     check = check_teachers(env, policies, seeds, keys)
     return check.chosen, policies[check.chosen], check
