@@ -29,9 +29,12 @@ def test_closed_form_two_route_ue_and_so() -> None:
     """lambda = 3000 veh/h for H = 1800 s; route 1 free-flow T1 = 120 s with a bottleneck
     mu1 = 1800 veh/h; route 2 uncongested, T2 = T1 + Delta, Delta = 280 - 80 = 200 s.
 
-    SO: a queue on route 1 is pure waste, so route 1 gets exactly mu1 from the start (ratio
-    mu1 / lambda = 0.6 in every interval), route 2 the rest:
-        TTT_SO = 1500 T1 + (lambda - mu1) H Delta = 180 000 + 120 000 = 300 000 veh·s.
+    SO with route 1 fed at exactly mu1 (ratio 0.6 in every interval):
+        1500 T1 + (lambda - mu1) H Delta = 180 000 + 120 000 = 300 000 veh·s;
+    the true SO (per-interval ratios) lets a short queue form in the last interval (ratio 0.7
+    there): 299 375 veh·s (derived in ``transrl_sumo/scenario/synthetic.py``; the gradient
+    solver reaches it, ``tests/test_so_gradient.py``). MSA's approximate marginal cost stops
+    at the 0.6 split, within 1 % of both.
     UE: everybody takes route 1 until its queue delay reaches Delta, at
     t* = Delta mu1 / (lambda - mu1) = 300 s (the end of interval 0), then 0.6 keeps the delay at
     Delta: interval 0 averages a delay of Delta / 2 over lambda T vehicles, later vehicles all
@@ -43,9 +46,14 @@ def test_closed_form_two_route_ue_and_so() -> None:
     loader = CTMLoader(scenario, CTMConfig(dt=5.0))
     so = solve(loader, vehicles, SolverConfig(method="so", max_iterations=150))
     ue = solve(loader, vehicles, SolverConfig(method="due", max_iterations=150))
-    ttt_so = 1500 * T1 + (LAMBDA - MU1) * H * DELTA
+    capacity_split = 1500 * T1 + (LAMBDA - MU1) * H * DELTA
+    a = MU1 * (DELTA / T - 0.5)  # the last interval's queue growth, veh/s
+    last = (DELTA * (1 - (MU1 + a) / LAMBDA) * LAMBDA * T + T**2 * a / 2
+            + T**2 * a**2 / (2 * MU1))
+    ttt_so = capacity_split - (LAMBDA - MU1) * T * DELTA + last
     ttt_ue = 1500 * T1 + LAMBDA * T * DELTA / 2 + LAMBDA * (H - T) * DELTA
-    assert (ttt_so, ttt_ue) == (ANALYTIC_TTT_SO, ANALYTIC_TTT_UE)
+    assert capacity_split == pytest.approx(300_000.0)
+    assert (ttt_so, ttt_ue) == (pytest.approx(ANALYTIC_TTT_SO), ANALYTIC_TTT_UE)
     assert so.ttt == pytest.approx(ttt_so, rel=0.01)
     assert ue.ttt == pytest.approx(ttt_ue, rel=0.01)
 

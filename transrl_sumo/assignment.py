@@ -10,7 +10,7 @@ are solved once. A damaged cached solution is re-solved (one warning line).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from numbers import Real
 from pathlib import Path
 from typing import Any, Literal
@@ -21,6 +21,7 @@ from transrl_sumo.cache import cache_key, read_json, write_json
 from transrl_sumo.ctm import CTMConfig
 from transrl_sumo.demand import beta_setting, realise_demand
 from transrl_sumo.dta import CTMLoader, SolverConfig, solve
+from transrl_sumo.dta.gradient_so import GradientConfig, solve_gradient
 from transrl_sumo.dta.msa import BestIterate, Iteration
 from transrl_sumo.scenario.fingerprint import scenario_fingerprint
 from transrl_sumo.scenario.load import SCENARIO_FILE
@@ -39,6 +40,9 @@ SOLVER_VERSION = 1
 
 #: Cache kind of solutions.
 SOLUTIONS = "solutions"
+
+#: SO solvers (:attr:`AssignmentSpec.solver`).
+SO_SOLVERS = ("msa", "gradient", "best")
 
 
 #: Most MSA iterations on the CTM (a converged solve of a bundled network needs < 500).
@@ -164,14 +168,22 @@ class AssignmentSpec:
         parse=parse_demand, metavar="mean|episode:SEED",
         why="None: the mean demand; else the SEED of episode:SEED")
     beta: float = beta_setting("demand variation of an episode demand (demand_seed)")
-    max_iterations: int = ctm_iterations_setting("MSA iterations at most")
+    max_iterations: int = ctm_iterations_setting("iterations at most (MSA or gradient)")
     dt: float = dt_setting()
+    solver: Literal["msa", "gradient", "best"] = setting(
+        "msa", help="SO solver on the CTM: msa (approximate marginal cost), gradient (exact "
+        "marginal cost, projected gradient) or best (both, the lower TTT)",
+        choices=SO_SOLVERS)
 
     def __post_init__(self) -> None:
         validate(self)
         if self.mismatch is not None and self.model == "sumo":
             raise SettingError(AssignmentSpec, "mismatch",
                                "applies to the CTM model only, not to model 'sumo'")
+        if self.solver != "msa" and (self.method != "so" or self.model != "ctm"):
+            raise SettingError(AssignmentSpec, "solver",
+                               f"{self.solver!r} needs method so on model ctm (the exact "
+                               "marginal cost is the CTM's TTT gradient); use msa")
 
 
 @dataclass(frozen=True)
@@ -184,17 +196,23 @@ class AssignmentResult(BestIterate):
     best_iteration: int
     seconds: float
     from_cache: bool
+    #: the solver whose solution this is ("msa" or "gradient"; for ``best`` the lower TTT's)
+    chosen: str = "msa"
 
 
 def _cache_key(scenario: Scenario, spec: AssignmentSpec) -> str:
-    return cache_key(SOLUTIONS, {"scenario": scenario_fingerprint(scenario), "spec": asdict(spec),
+    described = asdict(spec)
+    if spec.solver == "msa":
+        del described["solver"]  # MSA solutions keep the keys of before the option existed
+    return cache_key(SOLUTIONS, {"scenario": scenario_fingerprint(scenario), "spec": described,
                                  "solver": SOLVER_VERSION})
 
 
 def _encode(result: AssignmentResult) -> dict[str, Any]:
     return {"ratios": [r.tolist() for r in result.ratios],
             "history": [asdict(h) for h in result.history],
-            "best_iteration": result.best_iteration, "seconds": result.seconds}
+            "best_iteration": result.best_iteration, "seconds": result.seconds,
+            "chosen": result.chosen}
 
 
 def _decoder(scenario: Scenario, spec: AssignmentSpec) -> Callable[[Any], AssignmentResult]:
@@ -212,8 +230,11 @@ def _decoder(scenario: Scenario, spec: AssignmentSpec) -> Callable[[Any], Assign
         best = data["best_iteration"]
         if not isinstance(best, int) or not 0 <= best < len(history):
             raise ValueError(f"best_iteration {best!r} outside the {len(history)} iterations")
+        chosen = data.get("chosen", "msa")
+        if chosen not in ("msa", "gradient"):
+            raise ValueError(f"chosen solver {chosen!r}")
         return AssignmentResult(spec=spec, ratios=ratios, history=history, best_iteration=best,
-                                seconds=float(data["seconds"]), from_cache=True)
+                                seconds=float(data["seconds"]), from_cache=True, chosen=chosen)
 
     return decode
 
@@ -238,12 +259,24 @@ def solve_assignment(scenario: Scenario, spec: AssignmentSpec, use_cache: bool =
         from transrl_sumo.sumo.loader import SumoLoader
 
         loader = SumoLoader(scenario, seed=spec.mismatch_seed)
-    solution = solve(loader, _vehicles(scenario, spec),
-                     SolverConfig(method=spec.method, max_iterations=spec.max_iterations),
-                     on_iteration=on_iteration)
-    result = AssignmentResult(spec=spec, ratios=solution.ratios, history=solution.history,
-                              best_iteration=solution.best_iteration,
-                              seconds=solution.seconds, from_cache=False)
+    vehicles = _vehicles(scenario, spec)
+    candidates = []
+    if spec.solver in ("msa", "best"):
+        solution = solve(loader, vehicles,
+                         SolverConfig(method=spec.method, max_iterations=spec.max_iterations),
+                         on_iteration=on_iteration)
+        candidates.append(AssignmentResult(
+            spec=spec, ratios=solution.ratios, history=solution.history,
+            best_iteration=solution.best_iteration, seconds=solution.seconds, from_cache=False))
+    if spec.solver in ("gradient", "best"):
+        ratios, history, best, _ = solve_gradient(
+            loader.network, vehicles, GradientConfig(max_iterations=spec.max_iterations),
+            on_iteration=on_iteration)
+        candidates.append(AssignmentResult(
+            spec=spec, ratios=ratios, history=history, best_iteration=best,
+            seconds=history[-1].seconds, from_cache=False, chosen="gradient"))
+    result = min(candidates, key=lambda c: c.ttt)  # best: the lower TTT (a tie: MSA)
+    result = replace(result, seconds=sum(c.seconds for c in candidates))
     if use_cache:
         write_json(SOLUTIONS, key, _encode(result))
     return result
@@ -325,7 +358,12 @@ def ratios_table(scenario: Scenario, ratios: list[np.ndarray]) -> str:
 
 
 def convergence_table(history: tuple[Iteration, ...]) -> str:
-    """CSV text ``iteration,gap,ttt,seconds``."""
-    lines = ["iteration,gap,ttt,seconds"]
-    lines += [f"{h.iteration},{h.gap:.8f},{h.ttt:.3f},{h.seconds:.4f}" for h in history]
+    """CSV text ``iteration,gap,ttt,seconds``, and ``spread`` (s) for the gradient solver."""
+    if any(h.spread is None for h in history):
+        lines = ["iteration,gap,ttt,seconds"]
+        lines += [f"{h.iteration},{h.gap:.8f},{h.ttt:.3f},{h.seconds:.4f}" for h in history]
+    else:
+        lines = ["iteration,gap,ttt,seconds,spread"]
+        lines += [f"{h.iteration},{h.gap:.8f},{h.ttt:.3f},{h.seconds:.4f},{h.spread:.4f}"
+                  for h in history]
     return "\n".join(lines) + "\n"

@@ -138,7 +138,7 @@ def options_solve(parser: argparse.ArgumentParser) -> list[Option]:
     options = add_settings(
         parser, AssignmentSpec,
         ["method", "model", "mismatch", "mismatch_seed", "demand_seed", "beta",
-         "max_iterations", "dt"],
+         "max_iterations", "dt", "solver"],
         flags={"mismatch_seed": "--seed", "demand_seed": "--demand",
                "max_iterations": "--max-iter"}, required=["method"])
     parser.add_argument("--no-cache", action="store_true", help="do not reuse a cached solve")
@@ -175,14 +175,20 @@ def cmd_solve(args: argparse.Namespace) -> None:
         atomic_write_text(out / "ratios.csv", ratios_table(scenario, result.ratios))
         atomic_write_text(out / "convergence.csv", convergence_table(result.history))
     summary = {"network": scenario.name, "method": method, "model": spec.model,
-               "ttt_model": result.ttt, "gap": result.gap, "iterations": len(result.history),
+               "solver": result.chosen, "ttt_model": result.ttt, "gap": result.gap,
+               "spread": result.history[result.best_iteration].spread,
+               "iterations": len(result.history),
                "best_iteration": result.best_iteration, "seconds": result.seconds,
                "from_cache": result.from_cache, "out": str(out)}
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"{method} on {spec.model} ({scenario.name}): TTT {result.ttt / 3600:.2f} "
-              f"veh·h, relative gap {result.gap:.4g}, {len(result.history)} iterations "
+        spread = result.history[result.best_iteration].spread
+        exact = (f" (exact marginal costs; spread {spread:.1f} s)" if spread is not None
+                 else "")
+        print(f"{method} on {spec.model} ({scenario.name}), {result.chosen}: TTT "
+              f"{result.ttt / 3600:.2f} veh·h, relative gap {result.gap:.4g}{exact}, "
+              f"{len(result.history)} iterations "
               f"(best {result.best_iteration}), {result.seconds:.1f} s"
               f"{' (cached)' if result.from_cache else ''}; wrote {out}/ratios.csv, "
               "convergence.csv")

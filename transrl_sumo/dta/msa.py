@@ -65,10 +65,14 @@ class SolverConfig:
 
 @dataclass(frozen=True)
 class Iteration:
+    """One iteration of a solve: relative gap, TTT (veh·s) and wall seconds since the start;
+    ``spread`` (s) only from the gradient solver (:mod:`transrl_sumo.dta.gradient_so`)."""
+
     iteration: int
     gap: float
     ttt: float
     seconds: float
+    spread: float | None = None
 
 
 class BestIterate:

@@ -47,12 +47,18 @@ def synthetic_scenario(links: list[LinkSpec], paths: list[list[str]], demand: li
                     ods=(od,), observed_links=(), link_params=params)
 
 
-# The analytic two-route case. lambda = 3000 veh/h for H = 1800 s; route 1: free-flow 120 s
-# with a one-lane bottleneck mu1 = 1800 veh/h and room for its queue; route 2: uncongested,
-# Delta = 200 s slower. SO sends mu1 / lambda = 0.6 to route 1 from the start:
-# TTT_SO = 1500 T1 + (lambda - mu1) H Delta = 300 000 veh·s. UE uses route 1 alone until its
-# delay reaches Delta at t* = Delta mu1 / (lambda - mu1) = 300 s, then 0.6:
+# The analytic two-route case. lambda = 3000 veh/h for H = 1800 s (six 300 s intervals);
+# route 1: free-flow T1 = 120 s with a one-lane bottleneck mu1 = 1800 veh/h and room for its
+# queue; route 2: uncongested, Delta = 200 s slower. UE uses route 1 alone until its delay
+# reaches Delta at t* = Delta mu1 / (lambda - mu1) = 300 s, then 0.6:
 # TTT_UE = 1500 T1 + lambda T Delta / 2 + lambda (H - T) Delta = 455 000 veh·s.
+# SO (ratios constant per interval): route 1 fed at exactly mu1 (ratio 0.6) costs
+# 1500 T1 + (lambda - mu1) H Delta = 300 000 veh·s, but in the last interval a short queue is
+# cheaper than Delta: with ratio r there, a = r lambda - mu1 >= 0, the interval's excess cost is
+# C(r) = Delta (1 - r) lambda T + T^2 a / 2 + T^2 a^2 / (2 mu1); C'(r) = 0 at
+# a = mu1 (Delta / T - 1/2) = 1/12 veh/s, r = 0.7, C = 15 000 + 3 750 + 625 = 19 375 instead of
+# 20 000. Earlier intervals stay at 0.6: a vehicle queued there waits until the last
+# interval's queue clears (t_c = 1850 s), >= 350 s > Delta. TTT_SO = 299 375 veh·s.
 ANALYTIC_LINKS: list[LinkSpec] = [
     ("o", "n0", "n1", 500.0, 25.0, 2, 1800.0),
     ("r1a", "n1", "n2", 1500.0, 25.0, 2, 1800.0),
@@ -62,7 +68,7 @@ ANALYTIC_LINKS: list[LinkSpec] = [
 ]
 ANALYTIC_PATHS = [["o", "r1a", "r1b", "d"], ["o", "r2", "d"]]
 ANALYTIC_DEMAND = [3000.0] * 6 + [0.0] * 2
-ANALYTIC_TTT_SO = 300_000.0
+ANALYTIC_TTT_SO = 299_375.0
 ANALYTIC_TTT_UE = 455_000.0
 
 
