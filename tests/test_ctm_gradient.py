@@ -21,7 +21,12 @@ import pytest
 
 from tests.conftest import TINY
 from transrl_sumo.ctm import CTMConfig, CTMNetwork, build_ctm, load
-from transrl_sumo.ctm.gradient import default_checkpoint_every, departure_matrix, ttt_gradient
+from transrl_sumo.ctm.gradient import (
+    count_gradient,
+    default_checkpoint_every,
+    departure_matrix,
+    ttt_gradient,
+)
 from transrl_sumo.ctm.loading import departures_per_step
 from transrl_sumo.demand import realise_demand
 from transrl_sumo.scenario import resolve_scenario
@@ -248,3 +253,83 @@ def test_adjoint_equals_autograd_of_the_torch_reference(name: str) -> None:
         scale = np.abs(gradient.ratios[od]).max()
         np.testing.assert_allclose(gradient.ratios[od], r[od].grad.numpy(), rtol=1e-9,
                                    atol=1e-9 * scale)
+
+
+# --- gradients of link counts -----------------------------------------------------------------
+
+
+def _count_weights(network: CTMNetwork, window: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Random weights on the counts entered / exited over windows of ``window`` steps of every
+    road link (weight +w at the window's end row, -w at its start row)."""
+    from transrl_sumo.ctm.network import cutoff_steps
+
+    rows = cutoff_steps(network.scenario.timing, network.config.dt) + 1
+    columns = len(network.arrays.links.first_cell)
+    rng = np.random.default_rng(seed)
+    entered, exited = np.zeros((rows, columns)), np.zeros((rows, columns))
+    for weights in (entered, exited):
+        for link in range(network.n_links):
+            for r0 in range(0, rows - window, window):
+                w = rng.normal()
+                weights[r0 + window, link] += w
+                weights[r0, link] -= w
+    return entered, exited
+
+
+def _weighted_counts(network, vehicles, ratios, entered_w, exited_w) -> float:
+    result = load(network, vehicles, ratios)
+    pad = len(entered_w) - len(result.entered)  # rows after the network emptied: the last ones
+    entered = np.vstack([result.entered, np.repeat(result.entered[-1:], pad, axis=0)])
+    exited = np.vstack([result.exited, np.repeat(result.exited[-1:], pad, axis=0)])
+    return float((entered_w * entered).sum() + (exited_w * exited).sum())
+
+
+@pytest.mark.parametrize("name", ["spillback", "turn-capacity", "tiny-crash", "corridor"])
+def test_count_gradient_equals_central_differences(name: str) -> None:
+    """J = weighted counts entered and exited per 60-step window on every link; the queue of
+    the spillback case crosses the diverge, so its counts depend on the other branch's
+    ratios."""
+    network, vehicles, ratios = _case(name)
+    entered_w, exited_w = _count_weights(network, 60, seed=1)
+    gradient = count_gradient(network, vehicles, ratios, entered_w, exited_w)
+    scale = 1.0
+    errors = []
+    for od in range(len(ratios)):
+        intervals, n_paths = ratios[od].shape
+        for i in range(0, intervals, max(1, intervals // 3)):
+            for p in range(n_paths):
+                plus = _weighted_counts(network, vehicles, _shifted(ratios, od, i, p, 1e-5),
+                                        entered_w, exited_w)
+                minus = _weighted_counts(network, vehicles, _shifted(ratios, od, i, p, -1e-5),
+                                         entered_w, exited_w)
+                fd = (plus - minus) / 2e-5
+                errors.append(abs(fd - gradient.ratios[od][i, p]))
+                scale = max(scale, abs(fd))
+            plus = _weighted_counts(network, _shifted_vehicles(vehicles, od, i, 1e-4), ratios,
+                                    entered_w, exited_w)
+            minus = _weighted_counts(network, _shifted_vehicles(vehicles, od, i, -1e-4), ratios,
+                                     entered_w, exited_w)
+            fd = (plus - minus) / 2e-4
+            errors.append(abs(fd - gradient.vehicles[od, i]))
+            scale = max(scale, abs(fd))
+    assert max(errors) / scale < 1e-6
+
+
+def test_count_gradient_of_total_entries_is_conservation() -> None:
+    """Every vehicle of path 'left' enters 'left' once, none of the other path does: the total
+    entered on 'left' is sum_i vehicles_i x ratio_i(left), so its derivative with respect to
+    ratio_i(left) is vehicles_i, to ratio_i(right) 0, to vehicles_i the ratio; counted within
+    the cut-off whatever the congestion (the turn-capacity case queues at the diverge)."""
+    from transrl_sumo.ctm.network import cutoff_steps
+
+    for name in ("free-flow", "turn-capacity"):
+        network, vehicles, ratios = _case(name)
+        rows = cutoff_steps(network.scenario.timing, network.config.dt) + 1
+        weights = np.zeros((rows, len(network.arrays.links.first_cell)))
+        weights[-1, network.link_ids.index("left")] = 1.0
+        gradient = count_gradient(network, vehicles, ratios, entered_weights=weights)
+        np.testing.assert_allclose(gradient.ratios[0][:, 0], vehicles[0], rtol=1e-9)
+        np.testing.assert_allclose(gradient.ratios[0][:, 1], 0.0, atol=1e-9)
+        np.testing.assert_allclose(gradient.vehicles[0], ratios[0][:, 0], rtol=1e-9)
+    with pytest.raises(ValueError, match="exited_weights must have shape"):
+        count_gradient(network, vehicles, ratios, exited_weights=np.zeros((3, 3)))

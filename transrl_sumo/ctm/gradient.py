@@ -146,15 +146,87 @@ def ttt_gradient(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndar
     Args:
         vehicles: (n_ods, intervals) vehicles per OD and demand interval.
         ratios: per OD, (intervals, n_paths) path ratios.
-        checkpoint_every: K >= 1, steps between stored states (default ``ceil(sqrt(steps))``).
+        checkpoint_every: K >= 1, steps between stored states (default
+            :func:`default_checkpoint_every`).
 
     Raises:
         ScenarioError: if the loading's per-step arrays would exceed the memory limit.
         ValueError: if ``checkpoint_every`` < 1.
     """
+    vehicles = np.asarray(vehicles, dtype=float)
+    departures, arrived, steps, d_departures, every = _gradient(
+        network, vehicles, ratios, checkpoint_every, 1.0, None, None)
+    dt = network.config.dt
+    rows = steps + 1
+    departed = np.concatenate(([0.0], np.cumsum(departures.sum(axis=1))))
+    if len(departed) < rows:
+        departed = np.concatenate((departed, np.full(rows - len(departed), departed[-1])))
+    in_system = departed[:rows] - arrived[:rows].sum(axis=1)
+    ttt = float(dt * (in_system[:-1] + in_system[1:]).sum() / 2.0)
+    d_ratios, d_vehicles = _per_interval(network, vehicles, ratios, d_departures)
+    return TTTGradient(ttt=ttt, ratios=d_ratios, vehicles=d_vehicles, departures=d_departures,
+                       steps=int(steps), checkpoint_every=int(every))
+
+
+@dataclass(frozen=True)
+class CountGradient:
+    """Derivatives of a weighted sum of cumulative link counts (:func:`count_gradient`).
+
+    Attributes:
+        ratios: per OD, (intervals, n_paths) dJ / d(path ratio), J's unit per unit ratio.
+        vehicles: (n_ods, intervals) dJ / d(vehicles of the OD in the interval) at fixed ratios.
+        departures: (demand steps, P) dJ / d(departures of the step and path).
+        steps: simulated steps (held fixed).
+    """
+
+    ratios: list[np.ndarray]
+    vehicles: np.ndarray
+    departures: np.ndarray
+    steps: int
+
+
+def count_gradient(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndarray],
+                   entered_weights: np.ndarray | None = None,
+                   exited_weights: np.ndarray | None = None,
+                   checkpoint_every: int | None = None) -> CountGradient:
+    """Exact gradient of ``J = sum(entered_weights * entered) + sum(exited_weights * exited)``,
+    ``entered`` / ``exited`` the cumulative counts of :func:`~transrl_sumo.ctm.loading.load`
+    (rows: steps 0.. of the cut-off, columns: road links in ``network.link_ids`` order, then
+    origin queues), the weights of shape (cutoff steps + 1, L + O). Rows after the loading
+    stopped (the network empty) hold the last counts. A count over rows (r0, r1] of link l is
+    weight +1 at (r1, l) and -1 at (r0, l); a least-squares loss's gradient is this with the
+    weights ``2 (estimate - observed)`` of each count. Same rules at kinks as
+    :func:`ttt_gradient`.
+
+    Raises:
+        ValueError: if a weight array has the wrong shape.
+    """
+    vehicles = np.asarray(vehicles, dtype=float)
+    shape = (cutoff_steps(network.scenario.timing, network.config.dt) + 1,
+             len(network.arrays.links.first_cell))
+    flows = []
+    for name, weights in (("entered_weights", entered_weights),
+                          ("exited_weights", exited_weights)):
+        if weights is None:
+            weights = np.zeros(shape)
+        weights = np.asarray(weights, dtype=float)
+        if weights.shape != shape:
+            raise ValueError(f"{name} must have shape {shape}, got {weights.shape}")
+        # a flow in step k adds to every cumulative row r > k: its weight is sum_{r > k} W_r
+        flows.append(np.ascontiguousarray(np.cumsum(weights[::-1], axis=0)[::-1][1:]))
+    _, _, steps, d_departures, _ = _gradient(network, vehicles, ratios, checkpoint_every, 0.0,
+                                             flows[0], flows[1])
+    d_ratios, d_vehicles = _per_interval(network, vehicles, ratios, d_departures)
+    return CountGradient(ratios=d_ratios, vehicles=d_vehicles, departures=d_departures,
+                         steps=int(steps))
+
+
+def _gradient(network, vehicles, ratios, checkpoint_every, ttt_scale, entry_flow_weight,
+              exit_flow_weight):
+    """(departures, cumulative arrivals, steps, dJ / d departures, K) of the objective
+    ``ttt_scale`` TTT + the link-flow terms (per-step weights, None: none)."""
     check_network_memory(network, record_cells=False)
     dt = network.config.dt
-    vehicles = np.asarray(vehicles, dtype=float)
     departures = departures_per_step(network, vehicles, ratios)
     n_steps = cutoff_steps(network.scenario.timing, dt)
     if checkpoint_every is None:
@@ -162,15 +234,41 @@ def ttt_gradient(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndar
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint_every must be at least 1, got {checkpoint_every}")
     arrays = network.arrays  # every path keeps its slots: a zero ratio has a gradient too
+    if entry_flow_weight is None:
+        entry_flow_weight = exit_flow_weight = np.zeros((0, 0))
+        entry_link = exit_link = np.zeros(0, dtype=np.int64)
+    else:
+        entry_link, exit_link = _count_links(network)
     arrived, steps, checkpoints = _forward(arrays, departures, n_steps, checkpoint_every)
-    rows = steps + 1
-    departed = np.concatenate(([0.0], np.cumsum(departures.sum(axis=1))))
-    if len(departed) < rows:
-        departed = np.concatenate((departed, np.full(rows - len(departed), departed[-1])))
-    in_system = departed[:rows] - arrived[:rows].sum(axis=1)
-    ttt = float(dt * (in_system[:-1] + in_system[1:]).sum() / 2.0)
-    d_departures = _backward(arrays, departures, steps, checkpoints, checkpoint_every, dt)
+    d_departures = _backward(arrays, departures, steps, checkpoints, checkpoint_every, dt,
+                             ttt_scale, entry_flow_weight, exit_flow_weight, entry_link,
+                             exit_link)
+    return departures, arrived, steps, d_departures, checkpoint_every
+
+
+def _count_links(network: CTMNetwork) -> tuple[np.ndarray, np.ndarray]:
+    """Per slot, the link (count column) its outflow enters and the one it leaves; -1 where
+    the outflow stays inside a link (or, for entries, goes into a sink)."""
+    links = network.arrays.links
+    slots = network.arrays.slots
+    cell_of_slot = np.repeat(np.arange(len(slots.cell_ptr) - 1), np.diff(slots.cell_ptr))
+    n_cells = len(slots.cell_ptr) - 1
+    link_of_last = np.full(n_cells, -1, dtype=np.int64)
+    link_of_last[links.last_cell] = np.arange(len(links.last_cell))
+    link_of_first = np.full(n_cells, -1, dtype=np.int64)
+    link_of_first[links.first_cell] = np.arange(len(links.first_cell))
+    exit_link = link_of_last[cell_of_slot]
+    entry_link = np.full(len(slots.path), -1, dtype=np.int64)
+    crossing = (exit_link >= 0) & (slots.next >= 0)
+    entry_link[crossing] = link_of_first[cell_of_slot[slots.next[crossing]]]
+    return entry_link, exit_link
+
+
+def _per_interval(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndarray],
+                  d_departures: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """dJ / d departures -> (per OD dJ / d ratios, dJ / d vehicles per OD and interval)."""
     timing = network.scenario.timing
+    dt = network.config.dt
     matrix = _departure_matrix(timing.intervals, float(timing.interval), float(timing.horizon),
                                float(dt), demand_steps(timing, dt))
     per_interval = matrix.T @ d_departures  # (intervals, P)
@@ -184,8 +282,7 @@ def ttt_gradient(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndar
         r = np.asarray(ratios[od], dtype=float)
         d_ratios.append(vehicles[od][:, None] * g)
         d_vehicles[od] = (r * g).sum(axis=1)
-    return TTTGradient(ttt=ttt, ratios=d_ratios, vehicles=d_vehicles, departures=d_departures,
-                       steps=int(steps), checkpoint_every=int(checkpoint_every))
+    return d_ratios, d_vehicles
 
 
 # --- compiled passes -----------------------------------------------------------------------
@@ -555,12 +652,14 @@ def _node_tangent(n_in, n_out, sending, turning, priority, receiving, flows, dem
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _reverse_step(arrays, step, m, lam_next, arrival_adjoint, lam, capacity, total, sending,
-                  receiving, g_slot, has_flow, gbar, tbar, sbar, rbar, node_store, bufs,
-                  tangent_bufs, cell_of_slot):
+def _reverse_step(arrays, step, m, lam_next, arrival_adjoint, out_adjoint, lam, capacity,
+                  total, sending, receiving, g_slot, has_flow, gbar, tbar, sbar, rbar,
+                  node_store, bufs, tangent_bufs, cell_of_slot):
     """Adjoint of one step: ``lam`` (adjoint of ``m``, the slots after the step's departures)
-    from ``lam_next`` (adjoint of the slots after the step) and the adjoint of every arrival
-    of the step, ``arrival_adjoint`` (veh·s per veh)."""
+    from ``lam_next`` (adjoint of the slots after the step), the adjoint of every arrival of
+    the step, ``arrival_adjoint`` (per path), and the direct adjoint of each slot's outflow of
+    the step, ``out_adjoint`` (per slot: the objective's weight on the link counts it
+    crosses)."""
     (sending_buf, priority_buf, active_buf, receiving_buf, supply_buf, turning_buf, flows_buf,
      demand_buf, movement_buf, from_cell) = bufs
     dbeta, dsupply, dweight, dbest, dq, empty_seed = tangent_bufs
@@ -640,7 +739,7 @@ def _reverse_step(arrays, step, m, lam_next, arrival_adjoint, lam, capacity, tot
     for i in range(n_slots):
         target = slot_next[i]
         ahead = arrival_adjoint[slot_path[i]] if target < 0 else lam_next[target]
-        diff = ahead - lam_next[i]
+        diff = ahead + out_adjoint[i] - lam_next[i]
         lam[i] = lam_next[i] + g_slot[i] * diff
         c = cell_of_slot[i]
         if has_flow[c]:
@@ -728,9 +827,13 @@ def _node_store(arrays):
 
 
 @njit(cache=True, error_model="numpy")
-def _backward(arrays, departures, steps, checkpoints, every, dt):
-    """dTTT / d departures (rows, P): reverse over the simulated steps, each segment of
-    ``every`` steps recomputed forward from its checkpoint."""
+def _backward(arrays, departures, steps, checkpoints, every, dt, ttt_scale, entry_flow_weight,
+              exit_flow_weight, entry_link, exit_link):
+    """dJ / d departures (rows, P) of J = ``ttt_scale`` TTT + sum over steps and links of
+    ``entry_flow_weight[step, l]`` x (vehicles entering l in the step) + the same for exits
+    (weights of shape (steps, L + O), or (0, 0) for none; ``entry_link[i]`` / ``exit_link[i]``:
+    the link slot i's outflow enters / leaves, -1 for none): reverse over the simulated steps,
+    each segment of ``every`` steps recomputed forward from its checkpoint."""
     n_paths = departures.shape[1]
     n_slots = arrays.slots.path.shape[0]
     n_cells = arrays.cells.send.shape[0]
@@ -756,6 +859,8 @@ def _backward(arrays, departures, steps, checkpoints, every, dt):
     n = np.zeros(n_slots)
     arrivals = np.zeros(n_paths)
     arrival_adjoint = np.zeros(n_paths)
+    out_adjoint = np.zeros(n_slots)
+    counts = entry_flow_weight.shape[0] > 0
     n_segments = (steps + every - 1) // every
     for seg in range(n_segments - 1, -1, -1):
         start = seg * every
@@ -774,12 +879,21 @@ def _backward(arrays, departures, steps, checkpoints, every, dt):
                          share_down, flows_down, node_outflow, node_inflow, node_out_of,
                          node_into, arrivals, bufs)
         for step in range(stop - 1, start - 1, -1):
-            weight = dt * (steps - step - 0.5)  # dt sum_{r > step} w_r
+            weight = ttt_scale * dt * (steps - step - 0.5)  # dt sum_{r > step} w_r
             for p in range(n_paths):
                 arrival_adjoint[p] = -weight
-            _reverse_step(arrays, step, segment[step - start], lam_next, arrival_adjoint, lam,
-                          capacity, total, sending, receiving, g_slot, has_flow, gbar, tbar,
-                          sbar, rbar, node_store, bufs, tangent_bufs, cell_of_slot)
+            if counts:
+                for i in range(n_slots):
+                    a = 0.0
+                    if entry_link[i] >= 0:
+                        a += entry_flow_weight[step, entry_link[i]]
+                    if exit_link[i] >= 0:
+                        a += exit_flow_weight[step, exit_link[i]]
+                    out_adjoint[i] = a
+            _reverse_step(arrays, step, segment[step - start], lam_next, arrival_adjoint,
+                          out_adjoint, lam, capacity, total, sending, receiving, g_slot,
+                          has_flow, gbar, tbar, sbar, rbar, node_store, bufs, tangent_bufs,
+                          cell_of_slot)
             if step < rows:
                 for p in range(n_paths):
                     grad[step, p] = lam[queue_slot[p]] + weight
