@@ -2,7 +2,8 @@
 
 The order (README, "Layout"), lowest first. A module may import its own layer and any lower one.
 A package added later takes its place here (importers and calibration above scenario/ctm and
-below sumo's users, a Ray backend beside rl, demand estimation above dta).
+below sumo's users, a Ray backend beside rl, demand estimation beside calibration: it needs
+the CTM and, for its synthetic truth, SUMO).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("ctm",),
     ("dta",),
     ("sumo",),
-    ("calibration",),
+    ("calibration", "estimation"),
     ("assignment",),
     ("policies",),
     ("rl",),

@@ -422,12 +422,79 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
               f"{report.seconds:.1f} s; wrote {report.file}")
 
 
+def options_estimate_demand(parser: argparse.ArgumentParser) -> list[Option]:
+    from transrl_sumo.estimation.dode import DODEConfig
+
+    parser.add_argument("network", help=NETWORK_HELP)
+    parser.add_argument("--counts", required=True, metavar="FILE",
+                        help="observed counts, CSV link,begin,end,count (s, veh)")
+    parser.add_argument("--prior", default=None, metavar="FILE",
+                        help="prior demand, CSV od,interval,demand_veh_h (default: the "
+                        "scenario's demand)")
+    options = add_settings(parser, DODEConfig, ["max_iterations", "regularisation"],
+                           flags={"max_iterations": "--iterations"})
+    parser.add_argument("--dt", type=float, default=5.0, help="CTM time step, s (default: 5)")
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="new directory: scenario/, demand.csv, counts.csv, loss.csv, "
+                        "counts_scatter.png, summary.json")
+    parser.add_argument("--json", action="store_true", help="print one JSON summary")
+    return options
+
+
+def cmd_estimate_demand(args: argparse.Namespace) -> None:
+    from transrl_sumo.estimation.dode import DODEConfig
+    from transrl_sumo.estimation.run import run_estimation
+
+    dode = config(args, DODEConfig)
+    update, close = _counter(dode.max_iterations, f"estimate demand of {args.network}", "it")
+    try:
+        report = run_estimation(args.network, args.counts, args.out, args.prior, dode,
+                                dt=args.dt, on_iteration=lambda h: update(
+                                    h.iteration + 1, loss=f"{h.loss:.4g}"))
+    finally:
+        close()
+    if args.json:
+        print(json.dumps({"out": str(report.out), "counts": report.counts,
+                          "iterations": report.iterations, "loss_prior": report.loss_prior,
+                          "loss_estimate": report.loss_estimate, "r2_prior": report.r2_prior,
+                          "r2_estimate": report.r2_estimate, "seconds": report.seconds}))
+    else:
+        print(f"estimated demand from {report.counts} counts in {report.iterations} iterations "
+              f"({report.seconds:.1f} s): counts R² {report.r2_prior:.3f} (prior) -> "
+              f"{report.r2_estimate:.3f}; wrote {report.out}/scenario, demand.csv, counts.csv, "
+              "counts_scatter.png")
+
+
+def options_detector_counts(parser: argparse.ArgumentParser) -> list[Option]:
+    parser.add_argument("network", help=NETWORK_HELP)
+    parser.add_argument("--output", required=True, metavar="FILE",
+                        help="SUMO induction-loop (E1) output XML")
+    parser.add_argument("--additional", required=True, metavar="FILE",
+                        help="the SUMO additional file defining those loops (id -> lane)")
+    parser.add_argument("--out", required=True, metavar="FILE", help="counts CSV to write")
+    return []
+
+
+def cmd_detector_counts(args: argparse.Namespace) -> None:
+    from transrl_sumo.estimation.counts import counts_from_detectors, detector_lanes, write_counts
+    from transrl_sumo.scenario import resolve_scenario
+
+    scenario = resolve_scenario(args.network)
+    counts = counts_from_detectors(args.output, detector_lanes(args.additional), scenario)
+    write_counts(args.out, counts)
+    print(f"wrote {len(counts)} counts on {len({c.link for c in counts})} links to {args.out}")
+
+
 #: command -> (help, add its options, run it)
 COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], list[Option]],
                           Callable[[argparse.Namespace], None]]] = {
     "networks": ("list bundled networks", options_networks, cmd_networks),
     "simulate": ("run a policy in SUMO for some episodes", options_simulate, cmd_simulate),
     "solve": ("solve DUE or SO on the CTM or in SUMO", options_solve, cmd_solve),
+    "estimate-demand": ("estimate OD demand per interval from link counts (DODE on the CTM)",
+                        options_estimate_demand, cmd_estimate_demand),
+    "detector-counts": ("turn SUMO induction-loop output into a counts CSV",
+                        options_detector_counts, cmd_detector_counts),
     "baseline": ("solve and store the user-equilibrium baseline of every OD (uncontrolled "
                  "ODs follow it)", options_baseline, cmd_baseline),
     "train": ("train TransRL, SAC or PPO on a network", options_train, cmd_train),

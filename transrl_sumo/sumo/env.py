@@ -259,6 +259,7 @@ class RoutingEnv(gym.Env):
         self._interval += 1
         info = self._info()
         info["applied_ratios"] = ratios
+        info["detector_flows"] = self._detector_flows  # veh/h per observed link, interval k
         info["interval_demand"] = {od.id: int(self._demand.counts[i, k])
                                    for i, od in enumerate(self.scenario.ods)}
         if last:
@@ -303,6 +304,7 @@ class RoutingEnv(gym.Env):
             speeds = np.ones(len(self._speed_scale))
         else:
             flow, speed = self.session.detector_readings()
+            self._detector_flows = flow.copy()
             flows, speeds = flow / self._flow_scale, speed / self._speed_scale
             t = (self._interval + 1) / self.scenario.timing.intervals
         obs = np.concatenate(([t], flows, speeds))
