@@ -197,3 +197,34 @@ def test_cli_solve_gradient_writes_the_spread(tmp_path, monkeypatch, capsys) -> 
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and "--solver 'gradient' needs method so on model ctm" in error[0]
     assert not (tmp_path / "ue").exists()
+
+
+def test_pre_dso_and_dso_take_the_solver_of_the_context(tmp_path, monkeypatch) -> None:
+    from dataclasses import asdict
+
+    from transrl_sumo.policies import AssignmentContext, make_policy
+
+    monkeypatch.setenv("TRANSRL_SUMO_CACHE", str(tmp_path / "cache"))
+    scenario = resolve_scenario("two-route")
+    default = AssignmentContext()
+    assert "so_solver" not in default.key_settings()  # keys of before the option
+    assert default.key_settings() == {k: v for k, v in asdict(default).items()
+                                      if k != "so_solver"}
+    assert AssignmentContext(so_solver="gradient").key_settings()["so_solver"] == "gradient"
+    ratios = {}
+    for solver in ("msa", "gradient"):
+        context = AssignmentContext(so_solver=solver, ctm_iterations=30)
+        policy = make_policy("pre-dso", scenario, context)
+        expected = solve_assignment(scenario, AssignmentSpec(method="so", solver=solver,
+                                                             max_iterations=30))
+        ratios[solver] = [policy.ratios(k, None)[0] for k in range(scenario.timing.intervals)]
+        np.testing.assert_array_equal(ratios[solver], expected.ratios[0])
+        dso = make_policy("dso", scenario, context)
+        counts = realise_demand(scenario, 0.0, None).counts
+        dso.reset(scenario, {"demand_counts": counts})
+        spec = AssignmentSpec(method="so", solver=solver, max_iterations=30)
+        np.testing.assert_array_equal(dso.ratios(3, None)[0],
+                                      solve_assignment(scenario, spec).ratios[0][3])
+    assert not np.array_equal(ratios["msa"], ratios["gradient"])
+    with pytest.raises(SettingError, match="so_solver"):
+        AssignmentContext(so_solver="newton")

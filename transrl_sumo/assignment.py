@@ -243,6 +243,42 @@ def _vehicles(scenario: Scenario, spec: AssignmentSpec) -> np.ndarray:
     return realise_demand(scenario, spec.beta, spec.demand_seed).counts.astype(float)
 
 
+@dataclass(frozen=True)
+class Solved(BestIterate):
+    """Ratios per OD, history and best iterate of one solve; ``chosen``: "msa" or
+    "gradient"; ``seconds``: both solvers' for ``best``."""
+
+    ratios: list[np.ndarray]
+    history: tuple[Iteration, ...]
+    best_iteration: int
+    seconds: float
+    chosen: str
+
+
+def solve_on_loader(loader: Any, vehicles: np.ndarray, method: str, solver: str,
+                    max_iterations: int,
+                    on_iteration: Callable[[Iteration], None] | None = None) -> Solved:
+    """Solve ``method`` on ``loader`` (a :class:`~transrl_sumo.dta.loading.NetworkLoader`;
+    a :class:`CTMLoader` for ``gradient``/``best``) with ``solver`` (:data:`SO_SOLVERS`):
+    ``best`` runs MSA and the gradient solver and keeps the lower TTT (a tie: MSA)."""
+    candidates = []
+    if solver in ("msa", "best"):
+        solution = solve(loader, vehicles,
+                         SolverConfig(method=method, max_iterations=max_iterations),
+                         on_iteration=on_iteration)
+        candidates.append(Solved(ratios=solution.ratios, history=solution.history,
+                                 best_iteration=solution.best_iteration,
+                                 seconds=solution.seconds, chosen="msa"))
+    if solver in ("gradient", "best"):
+        ratios, history, best, _ = solve_gradient(
+            loader.network, vehicles, GradientConfig(max_iterations=max_iterations),
+            on_iteration=on_iteration)
+        candidates.append(Solved(ratios=ratios, history=history, best_iteration=best,
+                                 seconds=history[-1].seconds, chosen="gradient"))
+    chosen = min(candidates, key=lambda c: c.ttt)
+    return replace(chosen, seconds=sum(c.seconds for c in candidates))
+
+
 def solve_assignment(scenario: Scenario, spec: AssignmentSpec, use_cache: bool = True,
                      on_iteration: Callable[[Iteration], None] | None = None,
                      ) -> AssignmentResult:
@@ -259,24 +295,11 @@ def solve_assignment(scenario: Scenario, spec: AssignmentSpec, use_cache: bool =
         from transrl_sumo.sumo.loader import SumoLoader
 
         loader = SumoLoader(scenario, seed=spec.mismatch_seed)
-    vehicles = _vehicles(scenario, spec)
-    candidates = []
-    if spec.solver in ("msa", "best"):
-        solution = solve(loader, vehicles,
-                         SolverConfig(method=spec.method, max_iterations=spec.max_iterations),
-                         on_iteration=on_iteration)
-        candidates.append(AssignmentResult(
-            spec=spec, ratios=solution.ratios, history=solution.history,
-            best_iteration=solution.best_iteration, seconds=solution.seconds, from_cache=False))
-    if spec.solver in ("gradient", "best"):
-        ratios, history, best, _ = solve_gradient(
-            loader.network, vehicles, GradientConfig(max_iterations=spec.max_iterations),
-            on_iteration=on_iteration)
-        candidates.append(AssignmentResult(
-            spec=spec, ratios=ratios, history=history, best_iteration=best,
-            seconds=history[-1].seconds, from_cache=False, chosen="gradient"))
-    result = min(candidates, key=lambda c: c.ttt)  # best: the lower TTT (a tie: MSA)
-    result = replace(result, seconds=sum(c.seconds for c in candidates))
+    solved = solve_on_loader(loader, _vehicles(scenario, spec), spec.method, spec.solver,
+                             spec.max_iterations, on_iteration)
+    result = AssignmentResult(spec=spec, ratios=solved.ratios, history=solved.history,
+                              best_iteration=solved.best_iteration, seconds=solved.seconds,
+                              from_cache=False, chosen=solved.chosen)
     if use_cache:
         write_json(SOLUTIONS, key, _encode(result))
     return result

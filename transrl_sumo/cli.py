@@ -88,7 +88,8 @@ def options_simulate(parser: argparse.ArgumentParser) -> list[Option]:
     parser.add_argument("--gui", action="store_true", help="run sumo-gui (needs a display)")
     parser.add_argument("--sumo-args", default="", metavar="ARGS",
                         help='extra SUMO options, e.g. "--statistic-output s.xml"')
-    return options + add_settings(parser, AssignmentContext, ["mismatch", "mismatch_seed"])
+    return options + add_settings(parser, AssignmentContext,
+                                  ["mismatch", "mismatch_seed", "so_solver"])
 
 
 def cmd_simulate(args: argparse.Namespace) -> None:
@@ -294,7 +295,7 @@ def options_evaluate(parser: argparse.ArgumentParser) -> list[Option]:
                             "guidance", "workers"],
                            flags={"incidents": "--incident"})
     options += add_settings(parser, AssignmentContext,
-                            ["mismatch", "mismatch_seed", "sumo_iterations"],
+                            ["mismatch", "mismatch_seed", "sumo_iterations", "so_solver"],
                             flags={"sumo_iterations": "--ue-iterations"})
     parser.add_argument("--out", required=True, metavar="DIR", help="directory of the results")
     return options

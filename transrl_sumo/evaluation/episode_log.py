@@ -22,7 +22,6 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Iterable
-from dataclasses import asdict
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -50,9 +49,9 @@ def _policy_identity(spec: str) -> dict[str, Any]:
 
 
 def _common(scenario_dir: Path, config: Any) -> dict[str, Any]:
+    context = json.loads(json.dumps(config.context.key_settings(), default=str))
     common = {"scenario": _scenario_digest(scenario_dir), "beta": config.beta,
-              "incidents": list(config.incidents),
-              "context": json.loads(json.dumps(asdict(config.context), default=str))}
+              "incidents": list(config.incidents), "context": context}
     for name in ("sumo_mode", "guidance"):  # an override; none (the scenario's own) adds
         if getattr(config, name, None) is not None:  # nothing: earlier keys stay valid
             common[name] = getattr(config, name)

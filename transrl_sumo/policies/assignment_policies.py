@@ -12,22 +12,24 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
 from transrl_sumo.assignment import (
+    SO_SOLVERS,
     AssignmentSpec,
     ctm_iterations_setting,
     dt_setting,
     mismatch_seed_setting,
     mismatch_setting,
     solve_assignment,
+    solve_on_loader,
     sumo_iterations_setting,
 )
 from transrl_sumo.ctm import CTMConfig
-from transrl_sumo.dta import CTMLoader, SolverConfig, solve
+from transrl_sumo.dta import CTMLoader
 from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.settings import setting, validate
 
@@ -43,6 +45,7 @@ class AssignmentContext:
         sumo_iterations: MSA iterations on SUMO (each one is a full SUMO episode).
         dt: CTM time step, s.
         use_cache: reuse solved assignments from the cache.
+        so_solver: the SO solver of ``pre-dso`` and ``dso`` (:data:`SO_SOLVERS`).
     """
 
     mismatch: tuple[float, float] | None = mismatch_setting(
@@ -52,9 +55,20 @@ class AssignmentContext:
     sumo_iterations: int = sumo_iterations_setting()
     dt: float = dt_setting()
     use_cache: bool = setting(True, help="reuse solved assignments from the cache")
+    so_solver: str = setting(
+        "msa", help="SO solver of pre-dso and dso on the CTM: msa, gradient (exact marginal "
+        "cost) or best", choices=SO_SOLVERS)
 
     def __post_init__(self) -> None:
         validate(self)
+
+    def key_settings(self) -> dict[str, Any]:
+        """The settings as a dict for cache keys: ``so_solver`` only when not the default
+        ``msa`` (so keys made before the option existed stay valid)."""
+        settings = asdict(self)
+        if settings["so_solver"] == "msa":
+            del settings["so_solver"]
+        return settings
 
 
 class OpenLoopPolicy:
@@ -80,11 +94,13 @@ class DSOPolicy:
     def __init__(self, scenario: Scenario, context: AssignmentContext) -> None:
         self._loader = CTMLoader(scenario, CTMConfig(dt=context.dt, mismatch=context.mismatch,
                                                      mismatch_seed=context.mismatch_seed))
-        self._config = SolverConfig(method="so", max_iterations=context.ctm_iterations)
+        self._iterations = context.ctm_iterations
+        self._solver = context.so_solver
         self._open_loop: OpenLoopPolicy | None = None
 
     def reset(self, scenario: Scenario, info: dict[str, Any]) -> None:
-        solution = solve(self._loader, info["demand_counts"], self._config)
+        solution = solve_on_loader(self._loader, np.asarray(info["demand_counts"], dtype=float),
+                                   "so", self._solver, self._iterations)
         self._open_loop = OpenLoopPolicy(self.name, scenario, solution.ratios)
 
     def ratios(self, interval: int, observation: np.ndarray) -> list[np.ndarray]:
@@ -109,6 +125,6 @@ def solved_policy(name: str, scenario: Scenario, context: AssignmentContext) -> 
         method=method, model=model, mismatch=context.mismatch if mismatched else None,
         mismatch_seed=context.mismatch_seed if mismatched else 0, demand_seed=None,
         max_iterations=context.ctm_iterations if model == "ctm" else context.sumo_iterations,
-        dt=context.dt)
+        dt=context.dt, solver=context.so_solver if (method, model) == ("so", "ctm") else "msa")
     result = solve_assignment(scenario, spec, use_cache=context.use_cache)
     return OpenLoopPolicy(name, scenario, result.ratios)

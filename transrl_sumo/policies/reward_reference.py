@@ -28,7 +28,7 @@ seeds, the solver and estimator versions); a damaged entry is recomputed with on
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -99,7 +99,7 @@ def reward_reference(scenario: Scenario, beta: float,
     context = AssignmentContext()
     content = {
         "scenario": scenario_fingerprint(scenario), "beta": beta, "policy": REFERENCE_POLICY,
-        "context": asdict(context), "seeds": list(seeds), "solver": SOLVER_VERSION,
+        "context": context.key_settings(), "seeds": list(seeds), "solver": SOLVER_VERSION,
         "estimator": ESTIMATOR_VERSION}
     if incidents:  # none adds nothing: the keys of runs without incidents stay what they were
         content["incidents"] = list(incidents)

@@ -132,7 +132,7 @@ def check_teachers(env: RoutingEnv, policies: Mapping[str, RoutingPolicy], seeds
 def candidate_context(name: str, context: AssignmentContext) -> dict[str, Any]:
     """The assignment settings candidate ``name`` depends on: all of ``context`` but the CTM
     mismatch, which only the policies solved on the mismatched CTM (pre-DSO, DSO) use."""
-    settings = asdict(context)
+    settings = context.key_settings()
     mismatched = SOLVED_POLICIES[name][2] if name in SOLVED_POLICIES else name == "dso"
     if not mismatched:
         del settings["mismatch"], settings["mismatch_seed"]
