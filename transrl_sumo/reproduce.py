@@ -333,7 +333,7 @@ BUDGETS = {
                     fallback_distance={"two-route": FALLBACK_DISTANCE},
                     sweep={"two-route": {0.05: (PAPER_SIGMA,), 0.10: (PAPER_SIGMA, SD_SIGMA),
                                          0.20: (PAPER_SIGMA,)}},
-                    validation_episodes={"two-route": 20},
+                    validation_episodes={"two-route": 20, "corridor": 20},
                     teacher_policy={"corridor": CHECKED_TEACHER},
                     network_train_seeds={"anaheim": (0,)}),
     "paper": Budget("paper", {"two-route": 300, "corridor": 300, "anaheim": 300},
@@ -344,7 +344,7 @@ BUDGETS = {
                     train_seeds=(0, 500), mismatch_seeds=(0, 1, 2),
                     fallback_distance={"two-route": FALLBACK_DISTANCE},
                     sweep={"two-route": {0.10: (SD_SIGMA,)}},
-                    validation_episodes={"two-route": 40},
+                    validation_episodes={"two-route": 40, "corridor": 40},
                     teacher_policy={"corridor": CHECKED_TEACHER},
                     network_train_seeds={"anaheim": (0,)}),
 }
