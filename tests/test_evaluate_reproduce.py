@@ -272,7 +272,9 @@ def check_selected_rows(out: Path, choices: dict[tuple[int, int], str]) -> None:
 def test_small_budget_meets_the_half_width_rule_and_the_wall_time_targets() -> None:
     """No simulation: the plan of ``small`` counted by hand, and its estimate at the slow end
     of the measured SUMO episode times (two-route 1.35 s: 1.07-1.35 s per episode and worker in
-    the 87-min study; corridor 12 s) within 2 h / 3 h."""
+    the 87-min study; corridor 5.4 s: 5.36 s per evaluation episode and worker in the 78-min
+    study of 2026-12-22, whose training runs took 3-5 s per episode; the 11-12 s measured while
+    other jobs held the cores would give 3.8-4.1 h with model selection) within 2 h / 3 h."""
     from transrl_sumo.evaluation.metrics import t_quantile
     from transrl_sumo.reproduce import BUDGETS, estimated_hours, sumo_workload
 
@@ -298,7 +300,9 @@ def test_small_budget_meets_the_half_width_rule_and_the_wall_time_targets() -> N
     # episodes of pre-DSO per draw and of UE once (cached across training seeds and, for UE,
     # across draws)
     assert corridor["teacher"] == 90 + 3 * 6 + 6
-    assert estimated_hours(small, "corridor", 12.0) <= 3.0
+    # model selection: 9 TransRL runs x 2 models x 20 validation seeds, 2 workers
+    assert corridor["validation"] == 9 * 2 * 20 / 2
+    assert estimated_hours(small, "corridor", 5.4) <= 3.0
 
 
 def test_models_of_one_run_get_distinct_readable_names(tmp_path: Path) -> None:
