@@ -199,8 +199,8 @@ def solve_gradient(network: CTMNetwork, vehicles: np.ndarray,
         else:  # a kink: no descent along this piece's gradient; cross it by an MSA step
             kink_steps += 1
             target = all_or_nothing(scenario, point.costs, point.ratios, assigned)
-            trial = [x + (y - x) / (kink_steps + 2)
-                     for x, y in zip(point.ratios, target, strict=True)]
+            trial = [r + (a - r) / (kink_steps + 2)
+                     for r, a in zip(point.ratios, target, strict=True)]
             step = INITIAL_STEP
         point = evaluate(trial)
     return best_ratios, tuple(history), best, converged

@@ -14,6 +14,7 @@ import csv
 import io
 import math
 import xml.etree.ElementTree as ElementTree
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,21 +44,9 @@ def read_counts(path: Path | str, scenario: Scenario) -> tuple[LinkCount, ...]:
             [0, horizon + clearance].
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(path, f"cannot read the counts ({exc.strerror or exc})") from None
-    rows = list(csv.reader(io.StringIO(text)))
-    if not rows or tuple(cell.strip() for cell in rows[0]) != HEADER:
-        raise ScenarioError(path, f"the first line must be the header {','.join(HEADER)}")
     end_of_loading = scenario.timing.horizon + scenario.timing.clearance
     counts = []
-    for line, row in enumerate(rows[1:], start=2):
-        if not row or all(not cell.strip() for cell in row):
-            continue
-        if len(row) != len(HEADER):
-            raise ScenarioError(f"{path}:{line}", f"expected {len(HEADER)} columns "
-                                f"({','.join(HEADER)}), got {len(row)}")
+    for line, row in csv_rows(path, HEADER, "counts"):
         link = row[0].strip()
         if link not in scenario.network.edges:
             raise ScenarioError(f"{path}:{line}", f"link {link!r} is not in scenario "
@@ -78,6 +67,29 @@ def read_counts(path: Path | str, scenario: Scenario) -> tuple[LinkCount, ...]:
     if not counts:
         raise ScenarioError(path, "no counts")
     return tuple(counts)
+
+
+def csv_rows(path: Path, header: tuple[str, ...], what: str) -> Iterator[tuple[int, list[str]]]:
+    """(line number, cells) of every non-blank data row of a CSV whose first line is ``header``.
+
+    Raises:
+        ScenarioError: naming the file (and line): unreadable, another header, a row with
+            another number of columns.
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(path, f"cannot read the {what} ({exc.strerror or exc})") from None
+    rows = list(csv.reader(io.StringIO(text)))
+    if not rows or tuple(cell.strip() for cell in rows[0]) != header:
+        raise ScenarioError(path, f"the first line must be the header {','.join(header)}")
+    for line, row in enumerate(rows[1:], start=2):
+        if not row or all(not cell.strip() for cell in row):
+            continue
+        if len(row) != len(header):
+            raise ScenarioError(f"{path}:{line}", f"expected {len(header)} columns "
+                                f"({','.join(header)}), got {len(row)}")
+        yield line, row
 
 
 def counts_csv(counts: tuple[LinkCount, ...] | list[LinkCount]) -> str:

@@ -119,11 +119,9 @@ class CountModel:
     def counts(self, vehicles: np.ndarray, ratios: list[np.ndarray]) -> np.ndarray:
         """The CTM's count of every observed count for ``vehicles`` (n_ods, intervals)."""
         result = load(self.network, vehicles, ratios)
-        pad = self.rows - len(result.entered)  # after the network emptied: the last counts
-        curves = (result.entered + result.exited) if pad == 0 else np.vstack(
-            [result.entered + result.exited,
-             np.repeat((result.entered + result.exited)[-1:], pad, axis=0)])
-        values = self.coefficients * curves[self.terms[:, 1], self.terms[:, 2]]
+        curves = result.entered + result.exited
+        rows = np.minimum(self.terms[:, 1], len(curves) - 1)  # after the network emptied: the last
+        values = self.coefficients * curves[rows, self.terms[:, 2]]
         return np.bincount(self.terms[:, 0], weights=values, minlength=self.n_counts)
 
     def gradient(self, vehicles: np.ndarray, ratios: list[np.ndarray],

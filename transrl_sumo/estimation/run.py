@@ -11,8 +11,6 @@ directory beside ``out`` first and renamed at the end: a failed run leaves ``out
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import os
@@ -26,7 +24,7 @@ import numpy as np
 
 from transrl_sumo.ctm import CTMConfig, build_ctm
 from transrl_sumo.errors import ScenarioError, UsageError
-from transrl_sumo.estimation.counts import read_counts
+from transrl_sumo.estimation.counts import csv_rows, read_counts
 from transrl_sumo.estimation.dode import DODEConfig, DODEIteration, estimate_demand, r_squared
 from transrl_sumo.estimation.plot import counts_scatter
 from transrl_sumo.estimation.write import counts_table, demand_table, write_scenario_with_demand
@@ -59,20 +57,10 @@ def read_prior(path: Path | str, scenario: Scenario) -> np.ndarray:
             out of range, a repeated or missing (OD, interval), a negative or non-number value.
     """
     path = Path(path)
-    try:
-        rows = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8"))))
-    except OSError as exc:
-        raise ScenarioError(path, f"cannot read the prior ({exc.strerror or exc})") from None
-    if not rows or tuple(cell.strip() for cell in rows[0]) != PRIOR_HEADER:
-        raise ScenarioError(path, f"the first line must be the header {','.join(PRIOR_HEADER)}")
     index = {od.id: i for i, od in enumerate(scenario.ods)}
     intervals = scenario.timing.intervals
     prior = np.full((len(scenario.ods), intervals), np.nan)
-    for line, row in enumerate(rows[1:], start=2):
-        if not row or all(not cell.strip() for cell in row):
-            continue
-        if len(row) != 3:
-            raise ScenarioError(f"{path}:{line}", f"expected 3 columns, got {len(row)}")
+    for line, row in csv_rows(path, PRIOR_HEADER, "prior"):
         od = row[0].strip()
         if od not in index:
             raise ScenarioError(f"{path}:{line}", f"OD {od!r} is not in scenario {scenario.name!r}")
@@ -115,15 +103,15 @@ def run_estimation(network: str | Path, counts_file: Path | str, out: Path | str
     interval_h = scenario.timing.interval / 3600.0
     prior_veh_h = (read_prior(prior_file, scenario) if prior_file is not None
                    else np.array([od.demand for od in scenario.ods], dtype=float))
-    out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise UsageError(f"--out {out}: exists and is not an empty directory (nothing written)")
-    parent = check_output_dir(out.parent, "--out")
     network_model = build_ctm(scenario, CTMConfig(dt=dt))
     unused = sorted({c.link for c in counts} - set(network_model.link_ids))
     if unused:
         raise ScenarioError(counts_file, f"link {unused[0]!r} carries no path of scenario "
                             f"{scenario.name!r}, so its count cannot inform the demand")
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise UsageError(f"--out {out}: exists and is not an empty directory (nothing written)")
+    parent = check_output_dir(out.parent, "--out")
     result = estimate_demand(network_model, counts, prior_veh_h * interval_h, config,
                              on_iteration=on_iteration)
     observed = np.array([c.count for c in counts])

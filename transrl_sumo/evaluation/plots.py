@@ -181,8 +181,8 @@ def plot_training_curves(curves: Mapping[str, pd.DataFrame], path: Path | str, t
         more = ax.get_legend_handles_labels()
         handles += more[0]
         labels += more[1]
-    # beside the panels, not over the curves (a study has a dozen of them)
-    figure.legend(handles, labels, loc="outside right center", fontsize="small")  # clear of the title
+    # beside the panels, not over the curves (a study has a dozen of them), clear of the title
+    figure.legend(handles, labels, loc="outside right center", fontsize="small")
     figure.suptitle(f"{title}\nsolid: {window}; faint: per episode")
     return save_png(figure, path, style.dpi)
 
