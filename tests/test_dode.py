@@ -115,6 +115,9 @@ def test_detector_output_sums_the_lanes_of_a_link(tmp_path: Path) -> None:
     lanes = {"d_a0": "a_0", "d_a1": "a_1", "d_x": "elsewhere_0"}
     assert counts_from_detectors(tmp_path / "e1.xml", lanes, scenario) == (
         LinkCount("a", 0.0, 60.0, 7.0), LinkCount("a", 60.0, 120.0, 5.0))
+    with pytest.raises(Exception, match="no loop lies on a link of scenario 'tiny'"):
+        counts_from_detectors(tmp_path / "e1.xml", {"d_a0": "x_0", "d_a1": "x_1",
+                                                    "d_x": "elsewhere_0"}, scenario)
 
 
 def test_estimated_demand_is_written_through_the_scenario_format(tmp_path: Path) -> None:

@@ -112,7 +112,8 @@ def counts_from_detectors(output: Path | str, lane_of_detector: dict[str, str],
     skipped.
 
     Raises:
-        ScenarioError: if the file cannot be parsed or a detector has no lane.
+        ScenarioError: if the file cannot be parsed, a detector has no lane or no loop lies on
+            a link of the scenario.
     """
     output = Path(output)
     try:
@@ -129,6 +130,9 @@ def counts_from_detectors(output: Path | str, lane_of_detector: dict[str, str],
             continue
         key = (link, float(element.get("begin", "nan")), float(element.get("end", "nan")))
         totals[key] = totals.get(key, 0.0) + float(element.get("nVehContrib", "0"))
+    if not totals:
+        raise ScenarioError(output, f"no loop lies on a link of scenario {scenario.name!r} "
+                            "(nothing to count)")
     return tuple(LinkCount(link, begin, end, count)
                  for (link, begin, end), count in sorted(totals.items()))
 
