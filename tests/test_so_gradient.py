@@ -207,10 +207,11 @@ def test_pre_dso_and_dso_take_the_solver_of_the_context(tmp_path, monkeypatch) -
     monkeypatch.setenv("TRANSRL_SUMO_CACHE", str(tmp_path / "cache"))
     scenario = resolve_scenario("two-route")
     default = AssignmentContext()
-    assert "so_solver" not in default.key_settings()  # keys of before the option
-    assert default.key_settings() == {k: v for k, v in asdict(default).items()
-                                      if k != "so_solver"}
-    assert AssignmentContext(so_solver="gradient").key_settings()["so_solver"] == "gradient"
+    assert default.so_solver == "gradient" and default.key_settings() == asdict(default)
+    msa = AssignmentContext(so_solver="msa")
+    assert "so_solver" not in msa.key_settings()  # keys of before the option
+    assert msa.key_settings() == {k: v for k, v in asdict(msa).items() if k != "so_solver"}
+    assert default.key_settings(uses_so_solver=False) == msa.key_settings()
     ratios = {}
     for solver in ("msa", "gradient"):
         context = AssignmentContext(so_solver=solver, ctm_iterations=30)
@@ -228,3 +229,48 @@ def test_pre_dso_and_dso_take_the_solver_of_the_context(tmp_path, monkeypatch) -
     assert not np.array_equal(ratios["msa"], ratios["gradient"])
     with pytest.raises(SettingError, match="so_solver"):
         AssignmentContext(so_solver="newton")
+
+
+def test_the_default_solver_is_the_gradient_for_so_on_the_ctm_only() -> None:
+    assert AssignmentSpec(method="so").solver == "gradient"
+    assert AssignmentSpec(method="due").solver == "msa"
+    assert AssignmentSpec(method="so", model="sumo").solver == "msa"
+    assert AssignmentSpec(method="so", solver="msa").solver == "msa"
+
+
+def test_only_pre_dso_and_dso_episode_keys_depend_on_the_so_solver(tmp_path) -> None:
+    """Evaluation episodes of UE or a trained model are the same whatever the SO solver, so
+    their logged rows (and their keys from before the option) stay valid; pre-DSO's are not."""
+    from transrl_sumo.evaluation.episode_log import episode_keys
+    from transrl_sumo.evaluation.evaluate import EvaluationConfig
+    from transrl_sumo.policies import AssignmentContext
+    from transrl_sumo.scenario import scenario_directory
+
+    directory = scenario_directory("two-route")
+    tasks = [("ue", 0, 7), ("pre-dso", 0, 7), ("dso", 0, 7), ("shortest", 0, 7)]
+
+    def keys(solver: str) -> list[str]:
+        config = EvaluationConfig(policies=("ue",), context=AssignmentContext(so_solver=solver))
+        return episode_keys(directory, config, tasks)
+
+    msa, gradient, best = keys("msa"), keys("gradient"), keys("best")
+    assert msa[0] == gradient[0] == best[0] and msa[3] == gradient[3]
+    assert len({msa[1], gradient[1], best[1]}) == 3 and msa[2] != gradient[2]
+
+
+def test_the_teachers_solver_is_recorded_and_old_runs_read_as_msa() -> None:
+    from transrl_sumo.rl.training import TrainConfig, record_differences
+    from transrl_sumo.rl.warm_start import teacher_context
+
+    assert teacher_context(TrainConfig()).so_solver == "gradient"
+    assert teacher_context(TrainConfig(so_solver="msa")).so_solver == "msa"
+    old = {"train": {"algo": "transrl", "episodes": 5}}  # a record from before the setting
+    assert record_differences(old, {"train": {"algo": "transrl", "episodes": 5,
+                                              "so_solver": "msa"}}, frozenset()) == []
+    changed = record_differences(old, {"train": {"algo": "transrl", "episodes": 5,
+                                                 "so_solver": "gradient"}}, frozenset())
+    assert changed == ["train.so_solver: 'msa' there, 'gradient' here"]
+    for algo in ("sac", "ppo"):  # they have no teacher: their finished runs stay valid
+        assert record_differences({"train": {"algo": algo}},
+                                  {"train": {"algo": algo, "so_solver": "gradient"}},
+                                  frozenset()) == []

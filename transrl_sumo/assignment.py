@@ -43,6 +43,12 @@ SOLUTIONS = "solutions"
 
 #: SO solvers (:attr:`AssignmentSpec.solver`).
 SO_SOLVERS = ("msa", "gradient", "best")
+#: The default SO solver, chosen by measurement (README "System optimum by exact gradient"):
+#: the projected gradient is within 0.001 % of the analytic optimum where MSA is +0.21 %, and
+#: lower on every bundled network's CTM (two-route -1.87 %, corridor -1.51 %).
+DEFAULT_SO_SOLVER = "gradient"
+#: The solver of every solve that is not SO on the CTM (DUE, SUMO): always MSA.
+MSA = "msa"
 
 
 #: Most MSA iterations on the CTM (a converged solve of a bundled network needs < 500).
@@ -133,6 +139,19 @@ def ctm_iterations_setting(help: str = "MSA iterations on the CTM at most") -> A
     return setting(SolverConfig.max_iterations, help=help, low=1, high=MAX_CTM_ITERATIONS)
 
 
+def so_solver_setting(help: str) -> Any:
+    """The SO solver on the CTM (:data:`SO_SOLVERS`, default :data:`DEFAULT_SO_SOLVER`)."""
+    return setting(DEFAULT_SO_SOLVER, help=help, choices=SO_SOLVERS)
+
+
+def so_solver_key(settings: dict[str, Any], name: str) -> dict[str, Any]:
+    """``settings`` without ``name`` where it is ``msa``: keys (solutions, episodes, rewards)
+    made before the SO solver was a setting were all MSA and stay valid."""
+    if settings.get(name) == MSA:
+        settings = {k: v for k, v in settings.items() if k != name}
+    return settings
+
+
 def sumo_iterations_setting(
         help: str = "MSA iterations in SUMO (each one a full SUMO episode)") -> Any:
     """MSA iterations in SUMO: 30 by default, in [1, MAX_SUMO_ITERATIONS]."""
@@ -152,6 +171,9 @@ class AssignmentSpec:
         beta: demand variation for ``demand_seed``.
         max_iterations: MSA iterations at most.
         dt: CTM time step, s.
+        solver: the SO solver on the CTM (:data:`SO_SOLVERS`); None (the default) becomes
+            :data:`DEFAULT_SO_SOLVER` for SO on the CTM and ``msa`` for every other solve (DUE,
+            the SUMO model), which only MSA does.
     """
 
     method: Literal["so", "due"] = setting(
@@ -170,17 +192,21 @@ class AssignmentSpec:
     beta: float = beta_setting("demand variation of an episode demand (demand_seed)")
     max_iterations: int = ctm_iterations_setting("iterations at most (MSA or gradient)")
     dt: float = dt_setting()
-    solver: Literal["msa", "gradient", "best"] = setting(
-        "msa", help="SO solver on the CTM: msa (approximate marginal cost), gradient (exact "
-        "marginal cost, projected gradient) or best (both, the lower TTT)",
-        choices=SO_SOLVERS)
+    solver: Literal["msa", "gradient", "best"] | None = setting(
+        None, help="SO solver on the CTM: msa (approximate marginal cost), gradient (exact "
+        "marginal cost, projected gradient) or best (both, the lower TTT); default: gradient "
+        "for SO on the CTM, msa (the only one) for DUE and on SUMO", choices=SO_SOLVERS,
+        metavar="msa|gradient|best")
 
     def __post_init__(self) -> None:
         validate(self)
         if self.mismatch is not None and self.model == "sumo":
             raise SettingError(AssignmentSpec, "mismatch",
                                "applies to the CTM model only, not to model 'sumo'")
-        if self.solver != "msa" and (self.method != "so" or self.model != "ctm"):
+        exact = self.method == "so" and self.model == "ctm"  # the exact marginal cost is
+        if self.solver is None:  # the CTM's TTT gradient: MSA elsewhere
+            object.__setattr__(self, "solver", DEFAULT_SO_SOLVER if exact else MSA)
+        elif self.solver != MSA and not exact:
             raise SettingError(AssignmentSpec, "solver",
                                f"{self.solver!r} needs method so on model ctm (the exact "
                                "marginal cost is the CTM's TTT gradient); use msa")
@@ -201,9 +227,7 @@ class AssignmentResult(BestIterate):
 
 
 def _cache_key(scenario: Scenario, spec: AssignmentSpec) -> str:
-    described = asdict(spec)
-    if spec.solver == "msa":
-        del described["solver"]  # MSA solutions keep the keys of before the option existed
+    described = so_solver_key(asdict(spec), "solver")
     return cache_key(SOLUTIONS, {"scenario": scenario_fingerprint(scenario), "spec": described,
                                  "solver": SOLVER_VERSION})
 

@@ -242,7 +242,7 @@ def options_train(parser: argparse.ArgumentParser) -> list[Option]:
         parser, TrainConfig,
         ["algo", "episodes", "sigma", "sigma_kind", "alpha", "beta", "seed", "n_envs",
          "incidents", "sumo_mode", "guidance", "mismatch", "mismatch_seed", "teacher_policy",
-         "warm_start", "fallback_distance", "checkpoint_episodes", "sumo_iterations", "ue_check"],
+         "so_solver", "warm_start", "fallback_distance", "checkpoint_episodes", "sumo_iterations", "ue_check"],
         flags={"checkpoint_episodes": "--checkpoint-every", "sumo_iterations": "--ue-iterations",
                "incidents": "--incident"},
         required=["algo", "episodes"])

@@ -3,8 +3,8 @@
 ``<out>/episode_log.jsonl`` holds one JSON object per line, ``{"key": ..., "row": {...}}``,
 appended (flushed and fsync'd) as each (policy, episode) finishes. The key is a hash of
 everything the row depends on (:func:`episode_keys`): the content of the scenario's files, beta,
-incidents, the SUMO mode and guidance overrides (when given), the assignment settings, the
-policy specification (for a trained model also the SHA-256 of its model.zip and config.json),
+incidents, the SUMO mode and guidance overrides (when given), the assignment settings (the SO
+solver only for the policies that use it), the policy specification (for a trained model also the SHA-256 of its model.zip and config.json),
 the episode index and its seed. A re-run of an
 evaluation reuses the rows whose keys it needs and simulates only the others; a torn last line
 (a crash while writing) is dropped. Lines of other evaluations into the same directory stay in
@@ -26,8 +26,10 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from transrl_sumo.assignment import so_solver_key
 from transrl_sumo.cache import cache_key, file_digest
 from transrl_sumo.io import atomic_write_text
+from transrl_sumo.policies import uses_so_solver
 
 EPISODE_LOG = "episode_log.jsonl"
 
@@ -40,16 +42,20 @@ def _is_model(spec: str) -> bool:
     return spec.endswith(".zip")
 
 
-def _policy_identity(spec: str) -> dict[str, Any]:
+def _policy_identity(spec: str, so_solver: str) -> dict[str, Any]:
+    """``so_solver``: the context's, in the identity of the policies that use it unless MSA
+    (:func:`~transrl_sumo.policies.uses_so_solver`; the keys of before the option existed)."""
     if not _is_model(spec):
-        return {"spec": spec}
+        identity = {"spec": spec, "so_solver": so_solver}
+        return so_solver_key(identity, "so_solver") if uses_so_solver(spec) else {"spec": spec}
     model = Path(spec)
     return {"spec": spec, "model": file_digest(model),
             "config": file_digest(model.parent / "config.json")}
 
 
 def _common(scenario_dir: Path, config: Any) -> dict[str, Any]:
-    context = json.loads(json.dumps(config.context.key_settings(), default=str))
+    context = json.loads(json.dumps(config.context.key_settings(uses_so_solver=False),
+                                    default=str))
     common = {"scenario": _scenario_digest(scenario_dir), "beta": config.beta,
               "incidents": list(config.incidents), "context": context}
     for name in ("sumo_mode", "guidance"):  # an override; none (the scenario's own) adds
@@ -71,7 +77,7 @@ def episode_keys(scenario_dir: Path, config: Any, tasks: Iterable[tuple[str, int
     keys = []
     for spec, episode, seed in tasks:
         if spec not in identities:
-            identities[spec] = _policy_identity(spec)
+            identities[spec] = _policy_identity(spec, config.context.so_solver)
         keys.append(_key(common, identities[spec], episode, seed))
     return keys
 
@@ -105,7 +111,7 @@ def relocated_rows(scenario_dir: Path, config: Any, tasks: list[tuple[str, int, 
             if row["spec"] == spec:
                 continue
             if spec not in identities:
-                identities[spec] = _policy_identity(spec)
+                identities[spec] = _policy_identity(spec, config.context.so_solver)
             if _key(common, {**identities[spec], "spec": row["spec"]}, episode, seed) == key:
                 found[i] = {**row, "spec": spec}
                 break

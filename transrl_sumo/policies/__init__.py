@@ -9,6 +9,7 @@ from transrl_sumo.policies.assignment_policies import (
     DSOPolicy,
     OpenLoopPolicy,
     solved_policy,
+    uses_so_solver,
 )
 from transrl_sumo.policies.base import RoutingPolicy
 from transrl_sumo.policies.dp import DPPolicy
@@ -61,4 +62,4 @@ __all__ = ["POLICY_SPECS", "SOLVED_POLICIES", "AssignmentContext", "ConstantPoli
            "DSOPolicy",
            "UnknownPolicyError",
            "OpenLoopPolicy", "solved_policy", "RoutingPolicy", "constant_policy", "make_policy",
-           "shortest_path_policy"]
+           "shortest_path_policy", "uses_so_solver"]

@@ -18,8 +18,9 @@ from typing import Any
 import numpy as np
 
 from transrl_sumo.assignment import (
-    SO_SOLVERS,
     AssignmentSpec,
+    so_solver_key,
+    so_solver_setting,
     ctm_iterations_setting,
     dt_setting,
     mismatch_seed_setting,
@@ -55,20 +56,26 @@ class AssignmentContext:
     sumo_iterations: int = sumo_iterations_setting()
     dt: float = dt_setting()
     use_cache: bool = setting(True, help="reuse solved assignments from the cache")
-    so_solver: str = setting(
-        "msa", help="SO solver of pre-dso and dso on the CTM: msa, gradient (exact marginal "
-        "cost) or best", choices=SO_SOLVERS)
+    so_solver: str = so_solver_setting(
+        "SO solver of pre-dso and dso on the CTM: msa, gradient (exact marginal cost) or best")
 
     def __post_init__(self) -> None:
         validate(self)
 
-    def key_settings(self) -> dict[str, Any]:
-        """The settings as a dict for cache keys: ``so_solver`` only when not the default
-        ``msa`` (so keys made before the option existed stay valid)."""
+    def key_settings(self, uses_so_solver: bool = True) -> dict[str, Any]:
+        """The settings as a dict for cache keys: ``so_solver`` only when the keyed thing
+        uses it (:func:`uses_so_solver`) and it is not ``msa`` (so keys made before the option
+        existed stay valid)."""
         settings = asdict(self)
-        if settings["so_solver"] == "msa":
+        if not uses_so_solver:
             del settings["so_solver"]
-        return settings
+        return so_solver_key(settings, "so_solver")
+
+
+def uses_so_solver(spec: str) -> bool:
+    """Whether policy ``spec`` depends on :attr:`AssignmentContext.so_solver` (the policies
+    solved by SO on the CTM: pre-DSO and DSO)."""
+    return spec in ("pre-dso", "dso")
 
 
 class OpenLoopPolicy:
@@ -125,6 +132,6 @@ def solved_policy(name: str, scenario: Scenario, context: AssignmentContext) -> 
         method=method, model=model, mismatch=context.mismatch if mismatched else None,
         mismatch_seed=context.mismatch_seed if mismatched else 0, demand_seed=None,
         max_iterations=context.ctm_iterations if model == "ctm" else context.sumo_iterations,
-        dt=context.dt, solver=context.so_solver if (method, model) == ("so", "ctm") else "msa")
+        dt=context.dt, solver=context.so_solver if (method, model) == ("so", "ctm") else None)
     result = solve_assignment(scenario, spec, use_cache=context.use_cache)
     return OpenLoopPolicy(name, scenario, result.ratios)

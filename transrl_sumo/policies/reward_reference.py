@@ -36,7 +36,7 @@ import numpy as np
 from transrl_sumo.assignment import SOLVER_VERSION
 from transrl_sumo.cache import cache_key, read_json, write_json
 from transrl_sumo.demand import mean_rates, vehicle_counts
-from transrl_sumo.policies import AssignmentContext, RoutingPolicy, make_policy
+from transrl_sumo.policies import AssignmentContext, RoutingPolicy, make_policy, uses_so_solver
 from transrl_sumo.scenario.fingerprint import scenario_fingerprint
 from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
@@ -99,7 +99,8 @@ def reward_reference(scenario: Scenario, beta: float,
     context = AssignmentContext()
     content = {
         "scenario": scenario_fingerprint(scenario), "beta": beta, "policy": REFERENCE_POLICY,
-        "context": context.key_settings(), "seeds": list(seeds), "solver": SOLVER_VERSION,
+        "context": context.key_settings(uses_so_solver(REFERENCE_POLICY)), "seeds": list(seeds),
+        "solver": SOLVER_VERSION,
         "estimator": ESTIMATOR_VERSION}
     if incidents:  # none adds nothing: the keys of runs without incidents stay what they were
         content["incidents"] = list(incidents)

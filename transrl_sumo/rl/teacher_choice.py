@@ -37,7 +37,12 @@ import numpy as np
 
 from transrl_sumo.assignment import SOLVER_VERSION
 from transrl_sumo.cache import cache_key
-from transrl_sumo.policies import SOLVED_POLICIES, AssignmentContext, RoutingPolicy
+from transrl_sumo.policies import (
+    SOLVED_POLICIES,
+    AssignmentContext,
+    RoutingPolicy,
+    uses_so_solver,
+)
 from transrl_sumo.policies.rollout import run_episode
 from transrl_sumo.policies.ue_reference import cached_ttt_per_seed
 from transrl_sumo.scenario.fingerprint import scenario_fingerprint
@@ -131,8 +136,9 @@ def check_teachers(env: RoutingEnv, policies: Mapping[str, RoutingPolicy], seeds
 
 def candidate_context(name: str, context: AssignmentContext) -> dict[str, Any]:
     """The assignment settings candidate ``name`` depends on: all of ``context`` but the CTM
-    mismatch, which only the policies solved on the mismatched CTM (pre-DSO, DSO) use."""
-    settings = context.key_settings()
+    mismatch and the SO solver, which only the policies solved on the mismatched CTM (pre-DSO,
+    DSO) use."""
+    settings = context.key_settings(uses_so_solver(name))
     mismatched = SOLVED_POLICIES[name][2] if name in SOLVED_POLICIES else name == "dso"
     if not mismatched:
         del settings["mismatch"], settings["mismatch_seed"]

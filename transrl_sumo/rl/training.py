@@ -92,6 +92,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from transrl_sumo.assignment import (
     mismatch_seed_setting,
     mismatch_setting,
+    so_solver_setting,
     sumo_iterations_setting,
 )
 from transrl_sumo.demand import beta_setting
@@ -224,6 +225,8 @@ class TrainConfig:
         teacher_policy: the model policy imitated by the teacher, or ``best-of:P1,P2,...``:
             the candidate with the lowest mean TTT in SUMO on the check episodes
             (:mod:`transrl_sumo.rl.teacher_choice`, beyond the paper).
+        so_solver: the SO solver of the teacher's pre-DSO and DSO candidates (the comparison's;
+            SAC and PPO do not use it).
         warm_start: ``auto`` (TransRL: on; SAC, PPO: off), ``on`` or ``off``;
             warm_start_settings: how (:mod:`transrl_sumo.rl.warm_start`).
         checkpoint_episodes: checkpoint at the first round boundary at or after every
@@ -262,6 +265,8 @@ class TrainConfig:
                                   "or best-of:P1,P2,... (beyond the paper): the candidate with "
                                   "the lowest mean TTT in SUMO on the teacher's check episodes",
                                   check=teacher_policy_problem, metavar="P")
+    so_solver: str = so_solver_setting(
+        "SO solver of the teacher's pre-DSO (and DSO) model on the CTM: msa, gradient or best")
     teacher: TeacherConfig = field(default_factory=TeacherConfig)
     warm_start: str = warm_start_setting()
     warm_start_settings: WarmStartConfig = field(default_factory=WarmStartConfig)
@@ -451,14 +456,15 @@ def _flatten(record: dict, prefix: str = "") -> dict[str, Any]:
 
 #: Sections of the record's ``algorithm`` that one learner does not use: a change of PPO's
 #: hyperparameters leaves a finished SAC or TransRL run valid, and the other way round.
-UNUSED_SECTIONS = {"ppo": ("algorithm.off_policy.", "algorithm.alpha"),
-                   "sac": ("algorithm.ppo.",), "transrl": ("algorithm.ppo.",)}
+UNUSED_SECTIONS = {"ppo": ("algorithm.off_policy.", "algorithm.alpha", "train.so_solver"),
+                   "sac": ("algorithm.ppo.", "train.so_solver"),
+                   "transrl": ("algorithm.ppo.",)}
 
 #: What a record written before a setting existed means by its absence (as it reads back from
 #: JSON): the setting's default, today's behaviour then. A setting whose default is None needs
 #: no entry (absent reads as None).
 RECORD_DEFAULTS: dict[str, Any] = {"train.incidents": [], "train.sumo_mode": None,
-                                   "train.guidance": None,
+                                   "train.guidance": None, "train.so_solver": "msa",
                                    "train.teacher.check_episodes":
                                        TeacherConfig.check_episodes}
 

@@ -240,11 +240,11 @@ class PreparedTeacher:
 
 
 def teacher_context(config: TrainConfig) -> AssignmentContext:
-    """Assignment settings of the teacher's model policies: the comparison's model and
-    mismatch draw; a SUMO UE candidate with the run's ``sumo_iterations`` (the UE of its
+    """Assignment settings of the teacher's model policies: the comparison's model, mismatch
+    draw and SO solver; a SUMO UE candidate with the run's ``sumo_iterations`` (the UE of its
     reliability check)."""
     return AssignmentContext(mismatch=config.mismatch, mismatch_seed=config.mismatch_seed,
-                             sumo_iterations=config.sumo_iterations)
+                             sumo_iterations=config.sumo_iterations, so_solver=config.so_solver)
 
 
 def teacher_model_policies(scenario: Scenario, config: TrainConfig) -> dict[str, RoutingPolicy]:
