@@ -225,6 +225,33 @@ def test_checkpoint_interval_does_not_change_the_gradient() -> None:
         ttt_gradient(network, vehicles, ratios, checkpoint_every=0)
 
 
+@pytest.mark.parametrize("name", ["spillback", "tiny-crash", "corridor"])
+def test_paths_not_wanted_leave_the_other_derivatives_unchanged(name: str) -> None:
+    """A path without departures that is not ``wanted`` is left out of both passes: every other
+    derivative is unchanged (to rounding) and its own reads 0 (the full pass gives it one)."""
+    network, vehicles, ratios = _case(name)
+    ratios = [r.copy() for r in ratios]
+    od = max(i for i, r in enumerate(ratios) if r.shape[1] > 1)
+    ratios[od][:, -1] = 0.0  # the OD's last path unused: no departures
+    ratios[od] /= ratios[od].sum(axis=1, keepdims=True)
+    dropped = np.flatnonzero((network.path_od == od)
+                             & (network.path_index == ratios[od].shape[1] - 1))
+    wanted = np.ones(network.n_paths, dtype=bool)
+    wanted[dropped] = False
+    wanted[0] = False  # not wanted but with departures: kept, its derivatives exact
+    full = ttt_gradient(network, vehicles, ratios)
+    part = ttt_gradient(network, vehicles, ratios, wanted=wanted)
+    assert part.ttt == full.ttt
+    keep = np.setdiff1d(np.arange(network.n_paths), dropped)
+    np.testing.assert_allclose(part.departures[:, keep], full.departures[:, keep],
+                               rtol=1e-12, atol=1e-9)
+    assert np.all(part.departures[:, dropped] == 0.0)
+    assert np.abs(full.departures[:, dropped]).max() > 1.0  # s per vehicle: not trivially 0
+    assert np.all(part.ratios[od][:, -1] == 0.0) and np.abs(full.ratios[od][:, -1]).max() > 0
+    with pytest.raises(ValueError, match="wanted must have shape"):
+        ttt_gradient(network, vehicles, ratios, wanted=wanted[:-1])
+
+
 def test_departure_matrix_is_the_map_of_departures_per_step() -> None:
     network, vehicles, ratios = _case("tiny-crash")
     departures = departures_per_step(network, vehicles, ratios)

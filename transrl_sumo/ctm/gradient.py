@@ -70,7 +70,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from transrl_sumo.ctm.loading import departures_per_step
+from transrl_sumo.ctm.kernel import CTMArrays
+from transrl_sumo.ctm.loading import departures_per_step, only_paths_with_demand
 from transrl_sumo.ctm.network import CTMNetwork, check_network_memory, cutoff_steps, demand_steps
 from transrl_sumo.ctm.node_model import EPS, node_flows_block
 
@@ -139,7 +140,8 @@ def default_checkpoint_every(n_steps: int, n_slots: int) -> int:
 
 
 def ttt_gradient(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndarray],
-                 checkpoint_every: int | None = None) -> TTTGradient:
+                 checkpoint_every: int | None = None,
+                 wanted: np.ndarray | None = None) -> TTTGradient:
     """TTT of :func:`~transrl_sumo.ctm.loading.load` and its exact gradient (see the module
     docstring for the rules at kinks and for the memory).
 
@@ -148,14 +150,19 @@ def ttt_gradient(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndar
         ratios: per OD, (intervals, n_paths) path ratios.
         checkpoint_every: K >= 1, steps between stored states (default
             :func:`default_checkpoint_every`).
+        wanted: (P,) bool, the paths (``network`` order) whose derivatives are needed (default:
+            all). A path neither wanted nor carrying a departure is left out of the passes
+            (its slots stay empty: no other derivative changes) and its derivatives read 0;
+            on a large network most paths are such (the unused alternatives of uncontrolled
+            ODs), and leaving them out is most of the gradient's time.
 
     Raises:
         ScenarioError: if the loading's per-step arrays would exceed the memory limit.
-        ValueError: if ``checkpoint_every`` < 1.
+        ValueError: if ``checkpoint_every`` < 1 or ``wanted`` has the wrong shape.
     """
     vehicles = np.asarray(vehicles, dtype=float)
     departures, arrived, steps, d_departures, every = _gradient(
-        network, vehicles, ratios, checkpoint_every, 1.0, None, None)
+        network, vehicles, ratios, checkpoint_every, 1.0, None, None, wanted)
     dt = network.config.dt
     rows = steps + 1
     departed = np.concatenate(([0.0], np.cumsum(departures.sum(axis=1))))
@@ -222,23 +229,29 @@ def count_gradient(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.nd
 
 
 def _gradient(network, vehicles, ratios, checkpoint_every, ttt_scale, entry_flow_weight,
-              exit_flow_weight):
+              exit_flow_weight, wanted=None):
     """(departures, cumulative arrivals, steps, dJ / d departures, K) of the objective
-    ``ttt_scale`` TTT + the link-flow terms (per-step weights, None: none)."""
+    ``ttt_scale`` TTT + the link-flow terms (per-step weights, None: none), over the paths
+    ``wanted`` or with a departure (``wanted`` None: every path)."""
     check_network_memory(network, record_cells=False)
     dt = network.config.dt
     departures = departures_per_step(network, vehicles, ratios)
     n_steps = cutoff_steps(network.scenario.timing, dt)
+    arrays = network.arrays  # every path keeps its slots: a zero ratio has a gradient too
+    if wanted is not None:
+        wanted = np.asarray(wanted, dtype=bool)
+        if wanted.shape != (network.n_paths,):
+            raise ValueError(f"wanted must have shape ({network.n_paths},), got {wanted.shape}")
+        arrays = only_paths_with_demand(arrays, wanted | (departures > 0.0).any(axis=0))
     if checkpoint_every is None:
-        checkpoint_every = default_checkpoint_every(n_steps, network.n_slots)
+        checkpoint_every = default_checkpoint_every(n_steps, len(arrays.slots.path))
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint_every must be at least 1, got {checkpoint_every}")
-    arrays = network.arrays  # every path keeps its slots: a zero ratio has a gradient too
     if entry_flow_weight is None:
         entry_flow_weight = exit_flow_weight = np.zeros((0, 0))
         entry_link = exit_link = np.zeros(0, dtype=np.int64)
     else:
-        entry_link, exit_link = _count_links(network)
+        entry_link, exit_link = _count_links(arrays)
     arrived, steps, checkpoints = _forward(arrays, departures, n_steps, checkpoint_every)
     d_departures = _backward(arrays, departures, steps, checkpoints, checkpoint_every, dt,
                              ttt_scale, entry_flow_weight, exit_flow_weight, entry_link,
@@ -246,11 +259,11 @@ def _gradient(network, vehicles, ratios, checkpoint_every, ttt_scale, entry_flow
     return departures, arrived, steps, d_departures, checkpoint_every
 
 
-def _count_links(network: CTMNetwork) -> tuple[np.ndarray, np.ndarray]:
+def _count_links(arrays: CTMArrays) -> tuple[np.ndarray, np.ndarray]:
     """Per slot, the link (count column) its outflow enters and the one it leaves; -1 where
     the outflow stays inside a link (or, for entries, goes into a sink)."""
-    links = network.arrays.links
-    slots = network.arrays.slots
+    links = arrays.links
+    slots = arrays.slots
     cell_of_slot = np.repeat(np.arange(len(slots.cell_ptr) - 1), np.diff(slots.cell_ptr))
     n_cells = len(slots.cell_ptr) - 1
     link_of_last = np.full(n_cells, -1, dtype=np.int64)
@@ -896,6 +909,7 @@ def _backward(arrays, departures, steps, checkpoints, every, dt, ttt_scale, entr
                           cell_of_slot)
             if step < rows:
                 for p in range(n_paths):
-                    grad[step, p] = lam[queue_slot[p]] + weight
+                    if queue_slot[p] >= 0:  # a dropped path (no slots): 0
+                        grad[step, p] = lam[queue_slot[p]] + weight
             lam_next, lam = lam, lam_next
     return grad

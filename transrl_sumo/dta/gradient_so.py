@@ -167,8 +167,11 @@ def solve_gradient(network: CTMNetwork, vehicles: np.ndarray,
     x = [np.array(r, dtype=float) for r in
          (start if start is not None else free_flow_all_or_nothing(scenario, assigned))]
 
+    # the other ODs' marginal costs are never read: their unused paths stay out of the passes
+    wanted = np.asarray(assigned)[network.path_od]
+
     def evaluate(ratios: list[np.ndarray]) -> _Point:
-        g = ttt_gradient(network, vehicles, ratios)
+        g = ttt_gradient(network, vehicles, ratios, wanted=wanted)
         return _Point(ratios, g.ttt, marginal_costs(g.ratios, vehicles))
 
     point = evaluate(x)
