@@ -20,8 +20,8 @@ from transrl_sumo.estimation.counts import (
     write_counts,
 )
 from transrl_sumo.estimation.dode import (
-    CountModel,
     DODEConfig,
+    ObservationModel,
     estimate_demand,
     r_squared,
     ue_baseline_ratios,
@@ -41,7 +41,7 @@ def _ctm_counts(scenario, links, vehicles, length):
     network = build_ctm(scenario)
     empty = [LinkCount(link, b, b + length, 0.0) for link in links
              for b in np.arange(0, scenario.timing.horizon + 600, length)]
-    values = CountModel(network, empty).counts(vehicles, ue_baseline_ratios(network))
+    values = ObservationModel(network, empty).counts(vehicles, ue_baseline_ratios(network))
     return network, [LinkCount(c.link, c.begin, c.end, float(v))
                      for c, v in zip(empty, values, strict=True)]
 

@@ -242,7 +242,8 @@ def options_train(parser: argparse.ArgumentParser) -> list[Option]:
         parser, TrainConfig,
         ["algo", "episodes", "sigma", "sigma_kind", "alpha", "beta", "seed", "n_envs",
          "incidents", "sumo_mode", "guidance", "mismatch", "mismatch_seed", "teacher_policy",
-         "so_solver", "warm_start", "fallback_distance", "checkpoint_episodes", "sumo_iterations", "ue_check"],
+         "so_solver", "warm_start", "fallback_distance", "checkpoint_episodes",
+         "sumo_iterations", "ue_check"],
         flags={"checkpoint_episodes": "--checkpoint-every", "sumo_iterations": "--ue-iterations",
                "incidents": "--incident"},
         required=["algo", "episodes"])
@@ -429,15 +430,20 @@ def options_estimate_demand(parser: argparse.ArgumentParser) -> list[Option]:
     parser.add_argument("network", help=NETWORK_HELP)
     parser.add_argument("--counts", required=True, metavar="FILE",
                         help="observed counts, CSV link,begin,end,count (s, veh)")
+    parser.add_argument("--speeds", default=None, metavar="FILE",
+                        help="observed space-mean link speeds, CSV link,begin,end,speed (s, m/s; "
+                        "e.g. from `transrl-sumo edge-speeds`)")
     parser.add_argument("--prior", default=None, metavar="FILE",
                         help="prior demand, CSV od,interval,demand_veh_h (default: the "
                         "scenario's demand)")
-    options = add_settings(parser, DODEConfig, ["max_iterations", "regularisation"],
+    options = add_settings(parser, DODEConfig, ["max_iterations", "regularisation",
+                                                "speed_weight"],
                            flags={"max_iterations": "--iterations"})
     parser.add_argument("--dt", type=float, default=5.0, help="CTM time step, s (default: 5)")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="new directory: scenario/, demand.csv, counts.csv, loss.csv, "
-                        "counts_scatter.png, summary.json")
+                        "counts_scatter.png, summary.json (with --speeds also speeds.csv, "
+                        "speeds_scatter.png)")
     parser.add_argument("--json", action="store_true", help="print one JSON summary")
     return options
 
@@ -451,19 +457,19 @@ def cmd_estimate_demand(args: argparse.Namespace) -> None:
     try:
         report = run_estimation(args.network, args.counts, args.out, args.prior, dode,
                                 dt=args.dt, on_iteration=lambda h: update(
-                                    h.iteration + 1, loss=f"{h.loss:.4g}"))
+                                    h.iteration + 1, loss=f"{h.loss:.4g}"),
+                                speeds_file=args.speeds)
     finally:
         close()
     if args.json:
-        print(json.dumps({"out": str(report.out), "counts": report.counts,
-                          "iterations": report.iterations, "loss_prior": report.loss_prior,
-                          "loss_estimate": report.loss_estimate, "r2_prior": report.r2_prior,
-                          "r2_estimate": report.r2_estimate, "seconds": report.seconds}))
+        print(json.dumps(report.summary()))
     else:
+        speeds = (f"; speeds R² {report.speeds_r2_prior:.3f} -> {report.speeds_r2_estimate:.3f}"
+                  f" ({report.speeds})" if report.speeds else "")
         print(f"estimated demand from {report.counts} counts in {report.iterations} iterations "
               f"({report.seconds:.1f} s): counts R² {report.r2_prior:.3f} (prior) -> "
-              f"{report.r2_estimate:.3f}; wrote {report.out}/scenario, demand.csv, counts.csv, "
-              "counts_scatter.png")
+              f"{report.r2_estimate:.3f}{speeds}; wrote {report.out}/scenario, demand.csv, "
+              "counts.csv, counts_scatter.png")
 
 
 def options_detector_counts(parser: argparse.ArgumentParser) -> list[Option]:
@@ -486,6 +492,24 @@ def cmd_detector_counts(args: argparse.Namespace) -> None:
     print(f"wrote {len(counts)} counts on {len({c.link for c in counts})} links to {args.out}")
 
 
+def options_edge_speeds(parser: argparse.ArgumentParser) -> list[Option]:
+    parser.add_argument("network", help=NETWORK_HELP)
+    parser.add_argument("--edgedata", required=True, metavar="FILE",
+                        help="SUMO edge data XML (--edgedata-output, or an <edgeData> mean-data "
+                        "definition with a period; micro or meso)")
+    parser.add_argument("--out", required=True, metavar="FILE", help="speeds CSV to write")
+    return []
+
+
+def cmd_edge_speeds(args: argparse.Namespace) -> None:
+    from transrl_sumo.estimation.counts import speeds_from_edgedata, write_speeds
+    from transrl_sumo.scenario import resolve_scenario
+
+    speeds = speeds_from_edgedata(args.edgedata, resolve_scenario(args.network))
+    write_speeds(args.out, speeds)
+    print(f"wrote {len(speeds)} speeds on {len({v.link for v in speeds})} links to {args.out}")
+
+
 #: command -> (help, add its options, run it)
 COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], list[Option]],
                           Callable[[argparse.Namespace], None]]] = {
@@ -496,6 +520,8 @@ COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], list[Option]]
                         options_estimate_demand, cmd_estimate_demand),
     "detector-counts": ("turn SUMO induction-loop output into a counts CSV",
                         options_detector_counts, cmd_detector_counts),
+    "edge-speeds": ("turn SUMO edge data into a speeds CSV", options_edge_speeds,
+                    cmd_edge_speeds),
     "baseline": ("solve and store the user-equilibrium baseline of every OD (uncontrolled "
                  "ODs follow it)", options_baseline, cmd_baseline),
     "train": ("train TransRL, SAC or PPO on a network", options_train, cmd_train),

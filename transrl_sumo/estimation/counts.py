@@ -1,11 +1,16 @@
-"""Observed link counts: the CSV format, its reader and writer, and SUMO detector output.
+"""Observed link counts and speeds: the CSV formats, their readers and writers, and SUMO output.
 
-CSV, one row per count, header ``link,begin,end,count``: a road link (edge) id of the
+Counts CSV, one row per count, header ``link,begin,end,count``: a road link (edge) id of the
 scenario, the count interval [begin, end) in s from the start of the demand horizon, and the
 vehicles counted in it (non-negative). Count intervals need not equal demand intervals, need
 not be contiguous and may overlap. :func:`counts_from_detectors` turns SUMO induction-loop
 output (``<interval begin end id nVehContrib>``, one loop per lane) into that format, summing a
 link's lanes.
+
+Speeds CSV, header ``link,begin,end,speed``: the space-mean speed on the link during [begin,
+end), m/s (> 0): the distance its vehicles travelled on it divided by the time they spent on it,
+which is what SUMO's edge data reports (:func:`speeds_from_edgedata`, micro and meso alike:
+``--edgedata-output`` or a ``<edgeData>`` mean-data definition with a period).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from transrl_sumo.io import atomic_write_text
 from transrl_sumo.scenario.model import Scenario
 
 HEADER = ("link", "begin", "end", "count")
+SPEED_HEADER = ("link", "begin", "end", "speed")
 
 
 @dataclass(frozen=True)
@@ -35,6 +41,16 @@ class LinkCount:
     count: float
 
 
+@dataclass(frozen=True)
+class LinkSpeed:
+    """Space-mean speed on ``link`` during [begin, end) s, m/s."""
+
+    link: str
+    begin: float
+    end: float
+    speed: float
+
+
 def read_counts(path: Path | str, scenario: Scenario) -> tuple[LinkCount, ...]:
     """Read a counts CSV, checking every row against ``scenario``.
 
@@ -43,30 +59,46 @@ def read_counts(path: Path | str, scenario: Scenario) -> tuple[LinkCount, ...]:
             link, a non-number, a negative count, begin >= end or an interval outside
             [0, horizon + clearance].
     """
-    path = Path(path)
+    return tuple(LinkCount(*row) for row in _observations(Path(path), scenario, HEADER,
+                                                          "counts", positive=False))
+
+
+def read_speeds(path: Path | str, scenario: Scenario) -> tuple[LinkSpeed, ...]:
+    """Read a speeds CSV (module docstring), checked as :func:`read_counts` checks counts; a
+    speed must be > 0."""
+    return tuple(LinkSpeed(*row) for row in _observations(Path(path), scenario, SPEED_HEADER,
+                                                          "speeds", positive=True))
+
+
+def _observations(path: Path, scenario: Scenario, header: tuple[str, ...], what: str,
+                  positive: bool) -> list[tuple[str, float, float, float]]:
+    """(link, begin, end, value) of every row of a counts or speeds CSV (``header``), checked."""
     end_of_loading = scenario.timing.horizon + scenario.timing.clearance
-    counts = []
-    for line, row in csv_rows(path, HEADER, "counts"):
+    name = header[3]
+    rows = []
+    for line, row in csv_rows(path, header, what):
         link = row[0].strip()
         if link not in scenario.network.edges:
             raise ScenarioError(f"{path}:{line}", f"link {link!r} is not in scenario "
                                 f"{scenario.name!r}")
         try:
-            begin, end, count = (float(cell) for cell in row[1:])
+            begin, end, value = (float(cell) for cell in row[1:])
         except ValueError:
-            raise ScenarioError(f"{path}:{line}", f"begin, end and count must be numbers, got "
+            raise ScenarioError(f"{path}:{line}", f"begin, end and {name} must be numbers, got "
                                 f"{row[1:]}") from None
-        if not all(math.isfinite(v) for v in (begin, end, count)):
-            raise ScenarioError(f"{path}:{line}", "begin, end and count must be finite")
-        if count < 0:
-            raise ScenarioError(f"{path}:{line}", f"count {count:g} is negative")
+        if not all(math.isfinite(v) for v in (begin, end, value)):
+            raise ScenarioError(f"{path}:{line}", f"begin, end and {name} must be finite")
+        if value < 0:
+            raise ScenarioError(f"{path}:{line}", f"{name} {value:g} is negative")
+        if positive and value == 0:
+            raise ScenarioError(f"{path}:{line}", f"{name} must be > 0, got 0")
         if not 0 <= begin < end <= end_of_loading:
             raise ScenarioError(f"{path}:{line}", f"needs 0 <= begin < end <= {end_of_loading:g} s "
                                 f"(horizon + clearance), got [{begin:g}, {end:g})")
-        counts.append(LinkCount(link, begin, end, count))
-    if not counts:
-        raise ScenarioError(path, "no counts")
-    return tuple(counts)
+        rows.append((link, begin, end, value))
+    if not rows:
+        raise ScenarioError(path, f"no {what}")
+    return rows
 
 
 def csv_rows(path: Path, header: tuple[str, ...], what: str) -> Iterator[tuple[int, list[str]]]:
@@ -102,6 +134,46 @@ def counts_csv(counts: tuple[LinkCount, ...] | list[LinkCount]) -> str:
 def write_counts(path: Path | str, counts: tuple[LinkCount, ...] | list[LinkCount]) -> None:
     """Write ``counts`` atomically."""
     atomic_write_text(path, counts_csv(counts))
+
+
+def speeds_csv(speeds: tuple[LinkSpeed, ...] | list[LinkSpeed]) -> str:
+    """CSV text of ``speeds`` (the format :func:`read_speeds` reads)."""
+    lines = [",".join(SPEED_HEADER)]
+    lines += [f"{v.link},{v.begin:g},{v.end:g},{v.speed:.6g}" for v in speeds]
+    return "\n".join(lines) + "\n"
+
+
+def write_speeds(path: Path | str, speeds: tuple[LinkSpeed, ...] | list[LinkSpeed]) -> None:
+    """Write ``speeds`` atomically."""
+    atomic_write_text(path, speeds_csv(speeds))
+
+
+def speeds_from_edgedata(output: Path | str, scenario: Scenario) -> tuple[LinkSpeed, ...]:
+    """Link speeds from SUMO edge data (``<interval begin end><edge id speed sampledSeconds>``):
+    every edge of the scenario with vehicles on it in the interval (``sampledSeconds`` > 0 and a
+    ``speed``), other edges skipped; begin and end are taken as s from the demand horizon's
+    start (SUMO's simulation time, which starts at 0 in every scenario here).
+
+    Raises:
+        ScenarioError: if the file cannot be parsed, or no edge of the scenario has a speed.
+    """
+    output = Path(output)
+    try:
+        root = ElementTree.parse(output).getroot()
+    except (OSError, ElementTree.ParseError) as exc:
+        raise ScenarioError(output, f"not readable edge data ({exc})") from None
+    speeds = []
+    for interval in root.iter("interval"):
+        begin, end = float(interval.get("begin", "nan")), float(interval.get("end", "nan"))
+        for edge in interval.iter("edge"):
+            link, speed = edge.get("id", ""), edge.get("speed")
+            if (link in scenario.network.edges and speed is not None
+                    and float(edge.get("sampledSeconds", "0")) > 0 and float(speed) > 0):
+                speeds.append(LinkSpeed(link, begin, end, float(speed)))
+    if not speeds:
+        raise ScenarioError(output, f"no edge of scenario {scenario.name!r} has a speed in it "
+                            "(edge data of another network, or no vehicles)")
+    return tuple(sorted(speeds, key=lambda v: (v.link, v.begin, v.end)))
 
 
 def counts_from_detectors(output: Path | str, lane_of_detector: dict[str, str],

@@ -1,4 +1,4 @@
-"""The DODE figure: observed against estimated link counts (prior and estimate)."""
+"""The DODE figures: observed against estimated link counts or speeds (prior and estimate)."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ from transrl_sumo.io import atomic_path
 
 
 def counts_scatter(observed: np.ndarray, prior: np.ndarray, estimated: np.ndarray, path: Path,
-                   title: str) -> None:
-    """Scatter of observed vs CTM counts (veh per count interval) of the prior and of the
-    estimate, with the 45-degree line and each R^2; written atomically as PNG."""
+                   title: str, quantity: str = "count (veh per count interval)") -> None:
+    """Scatter of observed vs CTM counts (or another ``quantity``, e.g. speeds) of the prior
+    and of the estimate, with the 45-degree line and each R^2; written atomically as PNG."""
     figure = Figure(figsize=(5.5, 5.0), dpi=120)
     FigureCanvasAgg(figure)
     ax = figure.add_subplot()
@@ -27,8 +27,8 @@ def counts_scatter(observed: np.ndarray, prior: np.ndarray, estimated: np.ndarra
                label=f"estimate (R² = {r_squared(observed, estimated):.3f})")
     ax.set_xlim(0, top)
     ax.set_ylim(0, top)
-    ax.set_xlabel("observed count (veh per count interval)")
-    ax.set_ylabel("CTM count (veh per count interval)")
+    ax.set_xlabel(f"observed {quantity}")
+    ax.set_ylabel(f"CTM {quantity}")
     ax.set_title(title)
     ax.legend(loc="upper left")
     figure.tight_layout()

@@ -5,8 +5,10 @@
 demand), fits the demand on the CTM (:func:`~transrl_sumo.estimation.dode.estimate_demand`)
 and writes into ``out``: ``scenario/`` (the scenario with the estimated demand, through the
 scenario format), ``demand.csv``, ``counts.csv`` (observed, prior and estimated counts),
-``loss.csv``, ``counts_scatter.png`` and ``summary.json``. Everything is written into a staging
-directory beside ``out`` first and renamed at the end: a failed run leaves ``out`` as it was.
+``loss.csv``, ``counts_scatter.png`` and ``summary.json``; with speeds (CSV
+``link,begin,end,speed``) also ``speeds.csv`` and ``speeds_scatter.png``. Everything is written
+into a staging directory beside ``out`` first and renamed at the end: a failed run leaves
+``out`` as it was.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 
 from transrl_sumo.ctm import CTMConfig, build_ctm
 from transrl_sumo.errors import ScenarioError, UsageError
-from transrl_sumo.estimation.counts import csv_rows, read_counts
+from transrl_sumo.estimation.counts import csv_rows, read_counts, read_speeds
 from transrl_sumo.estimation.dode import DODEConfig, DODEIteration, estimate_demand, r_squared
 from transrl_sumo.estimation.plot import counts_scatter
 from transrl_sumo.estimation.write import counts_table, demand_table, write_scenario_with_demand
@@ -37,7 +39,8 @@ PRIOR_HEADER = ("od", "interval", "demand_veh_h")
 
 @dataclass(frozen=True)
 class EstimationReport:
-    """What :func:`run_estimation` wrote and measured (counts in veh, loss in veh^2)."""
+    """What :func:`run_estimation` wrote and measured (counts in veh, loss in veh^2; speeds'
+    R^2 NaN without speeds; ``speed_weight`` in veh^2 per (m/s)^2)."""
 
     out: Path
     counts: int
@@ -47,6 +50,16 @@ class EstimationReport:
     r2_prior: float
     r2_estimate: float
     seconds: float
+    speeds: int = 0
+    speeds_r2_prior: float = float("nan")
+    speeds_r2_estimate: float = float("nan")
+    speed_weight: float = 0.0
+
+    def summary(self) -> dict:
+        """The report as JSON-ready values (NaN as None)."""
+        return {k: (str(v) if isinstance(v, Path) else
+                    None if isinstance(v, float) and math.isnan(v) else v)
+                for k, v in asdict(self).items()}
 
 
 def read_prior(path: Path | str, scenario: Scenario) -> np.ndarray:
@@ -88,11 +101,12 @@ def run_estimation(network: str | Path, counts_file: Path | str, out: Path | str
                    prior_file: Path | str | None = None, config: DODEConfig | None = None,
                    dt: float = CTMConfig.dt,
                    on_iteration: Callable[[DODEIteration], None] | None = None,
-                   ) -> EstimationReport:
-    """Estimate the demand of ``network`` from ``counts_file`` (module docstring).
+                   speeds_file: Path | str | None = None) -> EstimationReport:
+    """Estimate the demand of ``network`` from ``counts_file`` (and ``speeds_file``; module
+    docstring).
 
     Raises:
-        ScenarioError: for bad counts or prior (one line naming the file).
+        ScenarioError: for bad counts, speeds or prior (one line naming the file).
         UsageError: if ``out`` exists and is not an empty directory, or cannot be written.
     """
     config = config or DODEConfig()
@@ -100,28 +114,37 @@ def run_estimation(network: str | Path, counts_file: Path | str, out: Path | str
         raise UsageError(f"--dt must be in [0.1, 60] s, got {dt:g}")
     scenario = resolve_scenario(network)
     counts = read_counts(counts_file, scenario)
+    speeds = read_speeds(speeds_file, scenario) if speeds_file is not None else ()
     interval_h = scenario.timing.interval / 3600.0
     prior_veh_h = (read_prior(prior_file, scenario) if prior_file is not None
                    else np.array([od.demand for od in scenario.ods], dtype=float))
     network_model = build_ctm(scenario, CTMConfig(dt=dt))
-    unused = sorted({c.link for c in counts} - set(network_model.link_ids))
-    if unused:
-        raise ScenarioError(counts_file, f"link {unused[0]!r} carries no path of scenario "
-                            f"{scenario.name!r}, so its count cannot inform the demand")
+    for file, observations, what in ((counts_file, counts, "count"),
+                                     (speeds_file, speeds, "speed")):
+        unused = sorted({c.link for c in observations} - set(network_model.link_ids))
+        if unused:
+            raise ScenarioError(file, f"link {unused[0]!r} carries no path of scenario "
+                                f"{scenario.name!r}, so its {what} cannot inform the demand")
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise UsageError(f"--out {out}: exists and is not an empty directory (nothing written)")
     parent = check_output_dir(out.parent, "--out")
     result = estimate_demand(network_model, counts, prior_veh_h * interval_h, config,
-                             on_iteration=on_iteration)
+                             on_iteration=on_iteration, speeds=speeds)
     observed = np.array([c.count for c in counts])
+    observed_speeds = np.array([v.speed for v in speeds])
     estimate_veh_h = result.vehicles / interval_h
     report = EstimationReport(
         out=out, counts=len(counts), iterations=len(result.history),
         loss_prior=result.history[0].loss, loss_estimate=result.history[-1].loss,
         r2_prior=r_squared(observed, result.prior_counts),
         r2_estimate=r_squared(observed, result.estimated_counts),
-        seconds=result.history[-1].seconds)
+        seconds=result.history[-1].seconds, speeds=len(speeds),
+        speeds_r2_prior=(r_squared(observed_speeds, result.prior_speeds) if speeds
+                         else float("nan")),
+        speeds_r2_estimate=(r_squared(observed_speeds, result.estimated_speeds) if speeds
+                            else float("nan")),
+        speed_weight=result.speed_weight)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=parent))
     try:
         write_scenario_with_demand(scenario, estimate_veh_h, staging / "scenario")
@@ -129,15 +152,24 @@ def run_estimation(network: str | Path, counts_file: Path | str, out: Path | str
                                                                estimate_veh_h))
         atomic_write_text(staging / "counts.csv", counts_table(counts, result.prior_counts,
                                                                result.estimated_counts))
-        atomic_write_text(staging / "loss.csv", "iteration,loss,count_loss,prior_loss,seconds\n"
+        atomic_write_text(staging / "loss.csv",
+                          "iteration,loss,count_loss,prior_loss,speed_loss,seconds\n"
                           + "".join(f"{h.iteration},{h.loss:.6g},{h.count_loss:.6g},"
-                                    f"{h.prior_loss:.6g},{h.seconds:.3f}\n"
+                                    f"{h.prior_loss:.6g},{h.speed_loss:.6g},{h.seconds:.3f}\n"
                                     for h in result.history))
         counts_scatter(observed, result.prior_counts, result.estimated_counts,
                        staging / "counts_scatter.png",
                        f"{scenario.name}: {len(counts)} counts, DODE on the CTM")
-        summary = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(report).items()}
+        if speeds:
+            atomic_write_text(staging / "speeds.csv", counts_table(
+                speeds, result.prior_speeds, result.estimated_speeds))
+            counts_scatter(observed_speeds, result.prior_speeds, result.estimated_speeds,
+                           staging / "speeds_scatter.png",
+                           f"{scenario.name}: {len(speeds)} speeds, DODE on the CTM",
+                           quantity="space-mean speed (m/s)")
+        summary = report.summary()
         summary.update(network=scenario.name, counts_file=str(counts_file),
+                       speeds_file=None if speeds_file is None else str(speeds_file),
                        prior_file=None if prior_file is None else str(prior_file),
                        config=asdict(config), ratios="UE baseline (held fixed)")
         atomic_write_text(staging / "summary.json", json.dumps(summary, indent=2) + "\n")

@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import re
 import shutil
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from transrl_sumo.errors import ScenarioError
-from transrl_sumo.estimation.counts import LinkCount
+from transrl_sumo.estimation.counts import LinkCount, LinkSpeed
 from transrl_sumo.io import atomic_write_text
 from transrl_sumo.scenario.load import SCENARIO_FILE, load_scenario
 from transrl_sumo.scenario.model import Scenario
@@ -76,10 +77,15 @@ def demand_table(scenario: Scenario, prior: np.ndarray, estimate: np.ndarray) ->
     return "\n".join(lines) + "\n"
 
 
-def counts_table(counts: tuple[LinkCount, ...], prior: np.ndarray, estimate: np.ndarray) -> str:
-    """CSV ``link,begin,end,observed,prior,estimated`` (vehicles; CTM counts of the prior and
-    of the estimate)."""
+def counts_table(counts: Sequence[LinkCount | LinkSpeed], prior: np.ndarray,
+                 estimate: np.ndarray) -> str:
+    """CSV ``link,begin,end,observed,prior,estimated``: counts (vehicles) or speeds (m/s),
+    observed and the CTM's of the prior and of the estimate."""
     lines = ["link,begin,end,observed,prior,estimated"]
-    lines += [f"{c.link},{c.begin:g},{c.end:g},{c.count:.6g},{p:.6g},{e:.6g}"
+    lines += [f"{c.link},{c.begin:g},{c.end:g},{_value(c):.6g},{p:.6g},{e:.6g}"
               for c, p, e in zip(counts, prior, estimate, strict=True)]
     return "\n".join(lines) + "\n"
+
+
+def _value(observation: LinkCount | LinkSpeed) -> float:
+    return observation.count if isinstance(observation, LinkCount) else observation.speed

@@ -4,8 +4,8 @@
 appended (flushed and fsync'd) as each (policy, episode) finishes. The key is a hash of
 everything the row depends on (:func:`episode_keys`): the content of the scenario's files, beta,
 incidents, the SUMO mode and guidance overrides (when given), the assignment settings (the SO
-solver only for the policies that use it), the policy specification (for a trained model also the SHA-256 of its model.zip and config.json),
-the episode index and its seed. A re-run of an
+solver only for the policies that use it), the policy specification (for a trained model also
+the SHA-256 of its model.zip and config.json), the episode index and its seed. A re-run of an
 evaluation reuses the rows whose keys it needs and simulates only the others; a torn last line
 (a crash while writing) is dropped. Lines of other evaluations into the same directory stay in
 the file, unused. Not in the key: the toolkit's own code (after changing it, delete the file).

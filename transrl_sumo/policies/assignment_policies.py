@@ -19,12 +19,12 @@ import numpy as np
 
 from transrl_sumo.assignment import (
     AssignmentSpec,
-    so_solver_key,
-    so_solver_setting,
     ctm_iterations_setting,
     dt_setting,
     mismatch_seed_setting,
     mismatch_setting,
+    so_solver_key,
+    so_solver_setting,
     solve_assignment,
     solve_on_loader,
     sumo_iterations_setting,
