@@ -274,3 +274,43 @@ def test_the_teachers_solver_is_recorded_and_old_runs_read_as_msa() -> None:
         assert record_differences({"train": {"algo": algo}},
                                   {"train": {"algo": algo, "so_solver": "gradient"}},
                                   frozenset()) == []
+
+
+def test_a_study_run_made_with_another_solver_is_set_aside(tmp_path) -> None:
+    """``reproduce`` moves a run whose config.json records settings a resume cannot change (a
+    TransRL run trained with the MSA teacher, after the default became the gradient) aside and
+    trains it again; a run with the same settings is kept."""
+    from dataclasses import replace
+
+    from transrl_sumo.reproduce import set_aside
+    from transrl_sumo.rl.training import (
+        TrainConfig,
+        _choice,
+        run_record,
+        run_scenario,
+        superseded_by,
+    )
+    from transrl_sumo.scenario import scenario_directory
+
+    directory = scenario_directory("two-route")
+    config = TrainConfig(algo="transrl", episodes=2)
+    old = replace(config, so_solver="msa")
+    scenario, recorded = run_scenario(directory, old)
+    run = tmp_path / "seed-0"
+    assert superseded_by(run, "two-route", config) == []  # nothing there yet
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps(run_record(directory, scenario, recorded,
+                                                           _choice(recorded))))
+    assert superseded_by(run, "two-route", old) == []
+    assert superseded_by(run, "two-route", replace(old, episodes=4)) == []  # resumable
+    assert superseded_by(run, "two-route", config) == [
+        "train.so_solver: 'msa' there, 'gradient' here"]
+    kept = set_aside(run)
+    assert kept.name == "seed-0.superseded-1" and (kept / "config.json").is_file()
+    assert not run.exists()
+    run.mkdir()
+    (run / "config.json").write_text("{not json")
+    assert superseded_by(run, "two-route", config)[0].endswith(
+        "damaged (Expecting property name enclosed in double quotes: line 1 column 2 (char 1)); "
+        "train into another --out or delete the run")
+    assert set_aside(run).name == "seed-0.superseded-2"

@@ -111,7 +111,7 @@ from transrl_sumo.policies import AssignmentContext
 from transrl_sumo.policies.reward_reference import REFERENCE_EPISODES
 from transrl_sumo.policies.ue_reference import cached_ttt_per_seed, ue_cache_key
 from transrl_sumo.rl.teacher import TeacherConfig
-from transrl_sumo.rl.training import TrainConfig, is_finished, train
+from transrl_sumo.rl.training import TrainConfig, is_finished, superseded_by, train
 from transrl_sumo.rl.warm_start import (
     INITIAL_MODEL,
     WarmStartConfig,
@@ -619,6 +619,16 @@ def plan_evaluations(budget: Budget, network: str, beta_dir: Path,
         for draw in all_draws]
 
 
+def set_aside(directory: Path) -> Path:
+    """Rename ``directory`` to the first free ``NAME.superseded-K`` beside it (K = 1, 2, ...)
+    and return that path: a study run made with other settings is kept, not overwritten."""
+    k = 1
+    while (target := directory.with_name(f"{directory.name}.superseded-{k}")).exists():
+        k += 1
+    directory.rename(target)
+    return target
+
+
 # -- workload and wall-time estimate --------------------------------------------------------------
 
 #: anaheim: per run besides its SUMO episodes, s (worker start-up on the large network, the
@@ -739,6 +749,11 @@ def _study(network: str, budget: Budget, out: Path, workers: int, say: Callable[
             timings[f"UE on the training seeds beta={beta:g}"] = time.perf_counter() - started
         for run in runs:
             name = _run_name(run, beta)
+            superseded = superseded_by(run.directory, network, run.config)
+            if superseded:  # made with other settings (e.g. a new default): train it again
+                kept = set_aside(run.directory)
+                say(f"[{tag}] {name}: made with other settings ({superseded[0]}"
+                    f"{'; ...' if len(superseded) > 1 else ''}), moved to {kept.name}")
             finished = is_finished(run.directory, network, run.config)  # then train() reads
             say(f"[{tag}] training {name} ({run.config.episodes} episodes)"
                 + (": finished earlier, skipped" if finished else ""))

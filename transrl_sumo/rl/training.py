@@ -539,6 +539,24 @@ def is_finished(out_dir: Path | str, network: str | Path, config: TrainConfig) -
     return finished_table(Path(out_dir), record) is not None
 
 
+def superseded_by(out_dir: Path | str, network: str | Path, config: TrainConfig) -> list[str]:
+    """What a run in ``out_dir`` (its ``config.json``) records differently from ``config``, in
+    the settings a resume cannot change (:func:`record_differences`); empty if there is no run
+    there or it can be resumed or is finished with ``config``. A damaged config.json counts as
+    a difference."""
+    path = Path(out_dir) / CONFIG
+    if not path.is_file():
+        return []
+    scenario_dir = scenario_directory(network)
+    scenario, config = run_scenario(scenario_dir, config)
+    record = run_record(scenario_dir, scenario, config, _choice(config))
+    try:
+        saved = _read_record(path)
+    except CheckpointError as exc:
+        return [str(exc)]
+    return record_differences(saved, record, RESUMABLE_CHANGES)
+
+
 def run_scenario(scenario_dir: Path, config: TrainConfig) -> tuple[Scenario, TrainConfig]:
     """The scenario as the run simulates it (``config.sumo_mode`` and ``guidance`` applied) and
     the configuration as the run records it: a mode equal to the scenario's own is recorded as
