@@ -53,9 +53,10 @@ def with_demand(toml_text: str, scenario: Scenario, demand_veh_h: np.ndarray) ->
 
 
 def write_scenario_with_demand(scenario: Scenario, demand_veh_h: np.ndarray,
-                               directory: Path) -> Scenario:
+                               directory: Path | str) -> Scenario:
     """Copy ``scenario``'s directory to ``directory`` (which must not exist) with the demand
     replaced; returns the copy, loaded."""
+    directory = Path(directory)
     source = scenario.directory
     shutil.copytree(source, directory, ignore=shutil.ignore_patterns("__pycache__"))
     text = (source / SCENARIO_FILE).read_text(encoding="utf-8")
