@@ -19,7 +19,7 @@ import csv
 import io
 import math
 import xml.etree.ElementTree as ElementTree
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -124,28 +124,31 @@ def csv_rows(path: Path, header: tuple[str, ...], what: str) -> Iterator[tuple[i
         yield line, row
 
 
-def counts_csv(counts: tuple[LinkCount, ...] | list[LinkCount]) -> str:
+def counts_csv(counts: Sequence[LinkCount]) -> str:
     """CSV text of ``counts`` (the format :func:`read_counts` reads)."""
-    lines = [",".join(HEADER)]
-    lines += [f"{c.link},{c.begin:g},{c.end:g},{c.count:.6g}" for c in counts]
-    return "\n".join(lines) + "\n"
+    return _observations_csv(HEADER, [(c.link, c.begin, c.end, c.count) for c in counts])
 
 
-def write_counts(path: Path | str, counts: tuple[LinkCount, ...] | list[LinkCount]) -> None:
+def write_counts(path: Path | str, counts: Sequence[LinkCount]) -> None:
     """Write ``counts`` atomically."""
     atomic_write_text(path, counts_csv(counts))
 
 
-def speeds_csv(speeds: tuple[LinkSpeed, ...] | list[LinkSpeed]) -> str:
+def speeds_csv(speeds: Sequence[LinkSpeed]) -> str:
     """CSV text of ``speeds`` (the format :func:`read_speeds` reads)."""
-    lines = [",".join(SPEED_HEADER)]
-    lines += [f"{v.link},{v.begin:g},{v.end:g},{v.speed:.6g}" for v in speeds]
-    return "\n".join(lines) + "\n"
+    return _observations_csv(SPEED_HEADER, [(v.link, v.begin, v.end, v.speed) for v in speeds])
 
 
-def write_speeds(path: Path | str, speeds: tuple[LinkSpeed, ...] | list[LinkSpeed]) -> None:
+def write_speeds(path: Path | str, speeds: Sequence[LinkSpeed]) -> None:
     """Write ``speeds`` atomically."""
     atomic_write_text(path, speeds_csv(speeds))
+
+
+def _observations_csv(header: tuple[str, ...],
+                      rows: list[tuple[str, float, float, float]]) -> str:
+    lines = [",".join(header)] + [f"{link},{begin:g},{end:g},{value:.6g}"
+                                  for link, begin, end, value in rows]
+    return "\n".join(lines) + "\n"
 
 
 def speeds_from_edgedata(output: Path | str, scenario: Scenario) -> tuple[LinkSpeed, ...]:
