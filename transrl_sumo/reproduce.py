@@ -266,7 +266,8 @@ class Budget:
     about 6.6 s on the calibrated CTM, comes on top; measured 2026-12-22: 78 min wall in all,
     8.5-10 s per evaluation episode and worker); corridor (no selection) 420 + 197 + 114 + 32
     + 78 slots (the teacher's 114: 90 of imitation and rollouts; the check's 6 pre-DSO
-    episodes per draw and 6 UE episodes once) and 13 runs, 159 / 173 min at 11 / 12 s per episode (target 3 h).
+    episodes per draw and 6 UE episodes once) and 13 runs, 159 / 173 min at 11 / 12 s per
+    episode (target 3 h).
     """
 
     name: str
