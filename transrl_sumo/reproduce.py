@@ -111,7 +111,7 @@ from transrl_sumo.policies import AssignmentContext
 from transrl_sumo.policies.reward_reference import REFERENCE_EPISODES
 from transrl_sumo.policies.ue_reference import cached_ttt_per_seed, ue_cache_key
 from transrl_sumo.rl.teacher import TeacherConfig
-from transrl_sumo.rl.training import TrainConfig, is_finished, superseded_by, train
+from transrl_sumo.rl.training import TrainConfig, run_status, train
 from transrl_sumo.rl.warm_start import (
     INITIAL_MODEL,
     WarmStartConfig,
@@ -751,12 +751,11 @@ def _study(network: str, budget: Budget, out: Path, workers: int, say: Callable[
             timings[f"UE on the training seeds beta={beta:g}"] = time.perf_counter() - started
         for run in runs:
             name = _run_name(run, beta)
-            superseded = superseded_by(run.directory, network, run.config)
+            superseded, finished = run_status(run.directory, network, run.config)
             if superseded:  # made with other settings (e.g. a new default): train it again
                 kept = set_aside(run.directory)
                 say(f"[{tag}] {name}: made with other settings ({superseded[0]}"
                     f"{'; ...' if len(superseded) > 1 else ''}), moved to {kept.name}")
-            finished = is_finished(run.directory, network, run.config)  # then train() reads
             say(f"[{tag}] training {name} ({run.config.episodes} episodes)"
                 + (": finished earlier, skipped" if finished else ""))
             started = time.perf_counter()

@@ -209,13 +209,14 @@ class ObservationModel:
     def observe(self, vehicles: np.ndarray, ratios: list[np.ndarray]) -> Observed:
         """The CTM's values of every observation for ``vehicles`` (n_ods, intervals)."""
         result = load(self.network, vehicles, ratios)
-        flows = self._flows.values(result.entered + result.exited)
-        occupancy = self._occupancy.values(result.entered - result.exited)
+        through = result.entered + result.exited
+        flows = self._flows.values(through)
+        occupancy = (self._occupancy.values(result.entered - result.exited) if self.n_speeds
+                     else np.zeros(0))
         empty = occupancy <= EMPTY_OCCUPANCY
         speeds = np.where(empty, self.free_flow_speeds,
                           self.lengths * flows / np.where(empty, 1.0, occupancy))
-        return Observed(self._counts.values(result.entered + result.exited), flows, occupancy,
-                        speeds)
+        return Observed(self._counts.values(through), flows, occupancy, speeds)
 
     def counts(self, vehicles: np.ndarray, ratios: list[np.ndarray]) -> np.ndarray:
         """The CTM's count of every observed count for ``vehicles`` (n_ods, intervals)."""

@@ -531,30 +531,35 @@ def finished_table(out_dir: Path, record: dict) -> pd.DataFrame | None:
     return episodes
 
 
-def is_finished(out_dir: Path | str, network: str | Path, config: TrainConfig) -> bool:
-    """Whether ``out_dir`` holds a run finished with exactly this configuration."""
+def run_status(out_dir: Path | str, network: str | Path, config: TrainConfig
+               ) -> tuple[list[str], bool]:
+    """(what a run in ``out_dir`` records differently from ``config`` in the settings a resume
+    cannot change (:func:`record_differences`; a damaged config.json counts as a difference;
+    empty if there is no run there), whether it is finished with exactly this configuration),
+    from one reading of the scenario."""
+    out_dir = Path(out_dir)
     scenario_dir = scenario_directory(network)
     scenario, config = run_scenario(scenario_dir, config)
     record = run_record(scenario_dir, scenario, config, _choice(config))
-    return finished_table(Path(out_dir), record) is not None
+    differences: list[str] = []
+    if (out_dir / CONFIG).is_file():
+        try:
+            differences = record_differences(_read_record(out_dir / CONFIG), record,
+                                             RESUMABLE_CHANGES)
+        except CheckpointError as exc:
+            differences = [str(exc)]
+    return differences, not differences and finished_table(out_dir, record) is not None
+
+
+def is_finished(out_dir: Path | str, network: str | Path, config: TrainConfig) -> bool:
+    """Whether ``out_dir`` holds a run finished with exactly this configuration."""
+    return run_status(out_dir, network, config)[1]
 
 
 def superseded_by(out_dir: Path | str, network: str | Path, config: TrainConfig) -> list[str]:
-    """What a run in ``out_dir`` (its ``config.json``) records differently from ``config``, in
-    the settings a resume cannot change (:func:`record_differences`); empty if there is no run
-    there or it can be resumed or is finished with ``config``. A damaged config.json counts as
-    a difference."""
-    path = Path(out_dir) / CONFIG
-    if not path.is_file():
-        return []
-    scenario_dir = scenario_directory(network)
-    scenario, config = run_scenario(scenario_dir, config)
-    record = run_record(scenario_dir, scenario, config, _choice(config))
-    try:
-        saved = _read_record(path)
-    except CheckpointError as exc:
-        return [str(exc)]
-    return record_differences(saved, record, RESUMABLE_CHANGES)
+    """What a run in ``out_dir`` records differently from ``config`` in the settings a resume
+    cannot change (:func:`run_status`)."""
+    return run_status(out_dir, network, config)[0]
 
 
 def run_scenario(scenario_dir: Path, config: TrainConfig) -> tuple[Scenario, TrainConfig]:
