@@ -34,8 +34,9 @@ def _min(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.where(a <= b, a, b)
 
 
-def _node_flows(sending, turning, priority, receiving, movement):
-    """node_flows_block on lists of 0-dim tensors (values decide every branch)."""
+def _node_flows(sending, turning, priority, receiving, movement, weight):
+    """node_flows_block on lists of 0-dim tensors (values decide every branch); ``weight``
+    (merge weights) is read where ``movement`` is given."""
     n_in, n_out = len(sending), len(receiving)
     zero = sending[0] * 0.0
     flows = [[zero for _ in range(n_out)] for _ in range(n_in)]
@@ -45,13 +46,15 @@ def _node_flows(sending, turning, priority, receiving, movement):
     while True:
         best_j, best_i, best_a = -1, -1, None
         for j in range(n_out):
-            weight = None
+            total = None
             for i in range(n_in):
                 if active[i] and _value(demand[i][j]) > EPS:
                     term = priority[i] * turning[i][j]
-                    weight = term if weight is None else weight + term
-            if weight is not None and _value(weight) > 0.0:
-                a = torch.where(supply[j] >= 0.0, supply[j], zero) / weight
+                    if movement is not None:
+                        term = term * float(weight[i][j])
+                    total = term if total is None else total + term
+            if total is not None and _value(total) > 0.0:
+                a = torch.where(supply[j] >= 0.0, supply[j], zero) / total
                 if best_a is None or _value(a) < _value(best_a):
                     best_a, best_j = a, j
         if movement is not None:
@@ -73,7 +76,8 @@ def _node_flows(sending, turning, priority, receiving, movement):
             for i in fits:
                 active[i] = False
                 flows[i] = list(demand[i])
-                supply = [supply[j] - demand[i][j] for j in range(n_out)]
+                supply = [supply[j] - _weighted(weight, movement, i, j, demand[i][j])
+                          for j in range(n_out)]
             continue
         for i in range(n_in):
             if (active[i] and _value(demand[i][best_j]) > EPS
@@ -81,8 +85,14 @@ def _node_flows(sending, turning, priority, receiving, movement):
                 active[i] = False
                 q = best_a * priority[i]
                 flows[i] = [q * turning[i][j] for j in range(n_out)]
-                supply = [supply[j] - flows[i][j] for j in range(n_out)]
+                supply = [supply[j] - _weighted(weight, movement, i, j, flows[i][j])
+                          for j in range(n_out)]
     return flows
+
+
+def _weighted(weight, movement, i, j, flow):
+    """The supply ``flow`` of movement (i, j) uses (its merge weight times it)."""
+    return flow if movement is None else flow * float(weight[i][j])
 
 
 def ttt_torch(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndarray]):
@@ -166,13 +176,16 @@ def ttt_torch(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndarray
             m0, m1 = a.movements.ptr[k], a.movements.ptr[k + 1]
             movement = (a.movements.capacity[m0:m1].reshape(len(ins), len(outs))
                         if m1 > m0 else None)
+            weight = (a.movements.weight[m0:m1].reshape(len(ins), len(outs))
+                      if m1 > m0 else None)
             if len(ins) == 1 and len(outs) == 1:
-                q = _min(send_k[0], recv_k[0])
+                q = _min(send_k[0], recv_k[0] if weight is None
+                         else recv_k[0] / float(weight[0, 0]))
                 if movement is not None and movement[0, 0] < _value(q):
                     q = torch.tensor(float(movement[0, 0]), dtype=F64)
                 flows = [[q]]
             else:
-                flows = _node_flows(send_k, turning, priority, recv_k, movement)
+                flows = _node_flows(send_k, turning, priority, recv_k, movement, weight)
             for ii, c in enumerate(ins):
                 if not included[ii]:
                     continue

@@ -57,6 +57,11 @@ def _case(name: str) -> tuple[CTMNetwork, np.ndarray, list[np.ndarray]]:
         scenario = replace(hand_scenario(DIVERGE, DIVERGE_PATHS, [1500.0] * 3, clearance=1800),
                            movement_params={("up", "left"): 450.0})
         return build_ctm(scenario), np.array([[125.0, 110.0, 90.0]]), [SPLITS[:3].copy()]
+    if name == "merge-weight":  # the branches merge into one lane, 'right' weighing 2 there
+        links = [*DIVERGE[:3], ("d", "c", "e", 500.0, 25.0, 1, 1800.0)]
+        scenario = replace(hand_scenario(links, DIVERGE_PATHS, [1500.0] * 3, clearance=1800),
+                           movement_weights={("right", "d"): 2.0})
+        return build_ctm(scenario), np.array([[125.0, 110.0, 90.0]]), [SPLITS[:3].copy()]
     if name == "spillback":
         scenario = hand_scenario(SPILLBACK, SPILLBACK_PATHS, [2400.0] * 4, clearance=3600)
         return build_ctm(scenario), np.array([[200.0, 180.0, 220.0, 150.0]]), [SPLITS.copy()]
@@ -95,8 +100,8 @@ def _shifted_vehicles(vehicles: np.ndarray, od: int, i: int, h: float) -> np.nda
     return out
 
 
-@pytest.mark.parametrize("name", ["free-flow", "turn-capacity", "spillback", "capacity-drop",
-                                  "tiny-crash", "two-route", "corridor"])
+@pytest.mark.parametrize("name", ["free-flow", "turn-capacity", "merge-weight", "spillback",
+                                  "capacity-drop", "tiny-crash", "two-route", "corridor"])
 def test_forward_equals_the_loading(name: str) -> None:
     network, vehicles, ratios = _case(name)
     expected = load(network, vehicles, ratios).ttt
@@ -129,8 +134,8 @@ def test_the_spillback_case_spills_back_over_the_diverge() -> None:
     np.testing.assert_allclose(flow_b[window], flow_a[window], rtol=1e-9)
 
 
-@pytest.mark.parametrize("name", ["free-flow", "turn-capacity", "spillback", "tiny-crash",
-                                  "corridor"])
+@pytest.mark.parametrize("name", ["free-flow", "turn-capacity", "merge-weight", "spillback",
+                                  "tiny-crash", "corridor"])
 def test_gradient_equals_central_differences(name: str) -> None:
     network, vehicles, ratios = _case(name)
     gradient = ttt_gradient(network, vehicles, ratios)
@@ -262,7 +267,21 @@ def test_departure_matrix_is_the_map_of_departures_per_step() -> None:
                                    rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("name", ["turn-capacity", "spillback", "tiny-crash"])
+def test_the_merge_weight_binds_in_its_case() -> None:
+    """At the test point the merge is weight-limited: 'd' (one lane, 1800 veh/h = 2.5 veh per
+    5-s step) takes left + 2 x right = 2.5 per step for many steps while both branches queue,
+    so it passes less than 2.5; without the weight TTT is lower."""
+    network, vehicles, ratios = _case("merge-weight")
+    result = load(network, vehicles, ratios)
+    left, right = (np.diff(result.exited[:, network.link_ids.index(x)]) for x in ("left", "right"))
+    binding = np.isclose(left + 2.0 * right, 2.5, rtol=1e-9) & (right > 0.1)
+    assert binding.sum() >= 20
+    assert np.all(left[binding] + right[binding] < 2.5 - 0.1)
+    plain = build_ctm(replace(network.scenario, movement_weights={}))
+    assert load(plain, vehicles, ratios).ttt < result.ttt - 1000.0
+
+
+@pytest.mark.parametrize("name", ["turn-capacity", "merge-weight", "spillback", "tiny-crash"])
 def test_adjoint_equals_autograd_of_the_torch_reference(name: str) -> None:
     """The step-by-step torch re-implementation (``tests/ctm_torch_reference.py``) has the
     loading's TTT to 1e-9, and its autograd gradient equals the compiled adjoint to 1e-9.

@@ -1,5 +1,6 @@
 """``[[movements]]`` of scenario.toml: turn capacities read into ``Scenario.movement_params``,
-one-line errors naming the file and ``movements[i]``, and their part in the fingerprint."""
+merge weights into ``Scenario.movement_weights``, one-line errors naming the file and
+``movements[i]``, and their part in the fingerprint."""
 
 from __future__ import annotations
 
@@ -43,6 +44,25 @@ def test_fingerprint_follows_the_movements_only_when_there_are_some(make_scenari
         scenario_fingerprint(replace(scenario, movement_params=dict(reversed(two.items()))))
 
 
+def test_merge_weights_are_read_beside_the_capacities(make_scenario) -> None:
+    scenario = load_scenario(make_scenario(_movements(
+        'from = "in"\nto = "a"\nweight = 1.5',
+        'from = "b2"\nto = "out"\ncapacity = 1200\nweight = 2')))
+    assert scenario.movement_params == {("b2", "out"): 1200.0}
+    assert scenario.movement_weights == {("in", "a"): 1.5, ("b2", "out"): 2.0}
+    assert load_scenario(make_scenario()).movement_weights == {}
+
+
+def test_fingerprint_follows_the_weights_only_when_there_are_some(make_scenario) -> None:
+    scenario = load_scenario(make_scenario())
+    plain = scenario_fingerprint(scenario)
+    weighted = replace(scenario, movement_weights={("in", "a"): 1.5})
+    assert scenario_fingerprint(weighted) != plain
+    assert scenario_fingerprint(replace(weighted, movement_weights={("in", "a"): 1.6})) != \
+        scenario_fingerprint(weighted)
+    assert scenario_fingerprint(replace(weighted, movement_weights={})) == plain
+
+
 MOVEMENT = 'from = "in"\nto = "a"\ncapacity = 900.0'
 
 
@@ -63,9 +83,14 @@ MOVEMENT = 'from = "in"\nto = "a"\ncapacity = 900.0'
     (['from = "in"\nto = "a"\ncapacity = 90000.0'],
      "movements[0].capacity must be at most 10000 veh/h (5000 veh/h/lane x 2 lane(s) of 'in'), "
      "got 90000"),
-    (['from = "in"\nto = "a"'], "missing key 'movements[0].capacity'"),
+    (['from = "in"\nto = "a"'], "movements[0]: give a capacity (veh/h) or a weight (or both)"),
+    (['from = "in"\nto = "a"\nweight = 0.05'],
+     "movements[0].weight must be at least 0.1, got 0.05"),
+    (['from = "in"\nto = "a"\nweight = 11.0'], "movements[0].weight must be at most 10"),
+    (['from = "in"\nto = "a"\nweight = "heavy"'],
+     "movements[0].weight must be a number, got 'heavy'"),
     (['from = "in"\nto = "a"\ncapacity = 900.0\nlanes = 1'],
-     "movements[0]: unknown key 'lanes' (allowed: capacity, from, to)"),
+     "movements[0]: unknown key 'lanes' (allowed: capacity, from, to, weight)"),
     (['from = 3\nto = "a"\ncapacity = 900.0'], "movements[0].from must be a non-empty string"),
 ])
 def test_bad_movements_name_file_and_entry(make_scenario, tables, message) -> None:

@@ -411,6 +411,7 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
     summary = {"network": plan.scenario.name, "file": str(report.file), "runs": report.runs,
                "probe_groups": report.groups, "movements": len(report.movements),
                "movements_saturated": report.saturated,
+               "merge_weights": sum(1 for m in report.merges.values() if m.written),
                "links_free_flow_speed": sum(1 for e in report.links.values()
                                             if e.free_flow_speed is not None),
                "seconds": round(report.seconds, 1)}
@@ -419,6 +420,7 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
     else:
         print(f"calibrated {summary['network']}: {summary['movements_saturated']} of "
               f"{summary['movements']} movement capacities, "
+              f"{summary['merge_weights']} merge weights, "
               f"{summary['links_free_flow_speed']} free-flow speeds from "
               f"{report.runs} SUMO runs ({report.groups} probe groups per seed), "
               f"{report.seconds:.1f} s; wrote {report.file}")

@@ -11,6 +11,17 @@ Rules (every value is the mean over the seeds of the per-seed value):
   reference probe), so the junction, not the supply, set the flow. A movement that passed
   (about) whatever i delivers is no bottleneck of its own; its flow is kept as a lower bound
   in the file's comments but constrains nothing.
+- **merge weight** of a minor movement (i', j) (:class:`~transrl_sumo.calibration.probes.
+  MergeProbe`): with the major movement (i, j) saturated and the minor fed at a rate, the CTM's
+  weighted supply ``q_major + w q_minor = R_j`` (R_j: the CTM's capacity of j, its discharge
+  capacity if it has one) is fitted by least squares over the probe's rates and seeds,
+  ``w = sum q_minor (R_j - q_major) / sum q_minor^2``. Written when it is above 1 +
+  :data:`WEIGHT_MARGIN` (the merging stream costs the merge more than its own vehicles) and
+  the fit applies: the major movement alone discharged at least R_j (1 - SATURATION_MARGIN)
+  in SUMO (so R_j is what limits it) and the minor passed at least
+  :data:`MIN_MINOR_SHARE` of its rate (a minor road that yields to a saturated major passes
+  nearly nothing: a matter of priority, which a weight does not express). Bounded by the
+  scenario format's weight bounds.
 - **no link capacity**: one would be written only for a link with no movement capacity
   written, and the probes measure limits per movement only, so none is written (scenario.toml's
   or the default capacity stays). Where the junction limits a link's movements, their turn
@@ -25,8 +36,13 @@ import statistics
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from transrl_sumo.calibration.simulate import ProbeReading
-from transrl_sumo.scenario.load import MAX_SPEED_M_S, MIN_SPEED_M_S
+from transrl_sumo.calibration.simulate import MergeReading, ProbeReading
+from transrl_sumo.scenario.load import (
+    MAX_MERGE_WEIGHT,
+    MAX_SPEED_M_S,
+    MIN_MERGE_WEIGHT,
+    MIN_SPEED_M_S,
+)
 from transrl_sumo.scenario.model import RoadNetwork
 
 #: A movement is saturated when it discharges at most 1 - this share of its link's reference
@@ -49,6 +65,65 @@ class MovementEstimate:
     per_seed: tuple[float, ...]
     reference: float
     saturated: bool
+
+
+#: A merge weight is written when it exceeds 1 by more than this.
+WEIGHT_MARGIN = 0.05
+#: A merge probe's minor stream must pass at least this share of its rate for a weight fit.
+MIN_MINOR_SHARE = 0.1
+
+
+@dataclass(frozen=True)
+class MergeEstimate:
+    """A minor movement's merge weight over its probes (module docstring).
+
+    Attributes:
+        weight: the fitted w (None: it could not be fitted), rounded to 0.01.
+        written: whether it goes into calibration.toml.
+        reason: why it is not written ("" if it is).
+        points: (rate, minor veh/h, major veh/h) per probe, means over seeds.
+        supply: R_j, veh/h, the CTM's capacity of the outgoing link the fit uses.
+        major_alone: veh/h, the major movement's discharge alone (its movement probe).
+    """
+
+    weight: float | None
+    written: bool
+    reason: str
+    points: tuple[tuple[float, float, float], ...]
+    supply: float
+    major_alone: float
+
+
+def merge_estimate(readings: Mapping[float, Sequence[MergeReading]], supply: float,
+                   major_alone: float) -> MergeEstimate:
+    """The merge weight from the probes' ``readings`` (rate veh/h -> one reading per seed),
+    the CTM's capacity ``supply`` (veh/h) of the outgoing link and the major movement's
+    discharge alone (veh/h)."""
+    points = []
+    num = den = 0.0
+    passes = True
+    for rate in sorted(readings):
+        for reading in readings[rate]:
+            minor, major = reading.minor.flow, reading.major.flow
+            num += minor * (supply - major)
+            den += minor * minor
+        minor = statistics.fmean(r.minor.flow for r in readings[rate])
+        major = statistics.fmean(r.major.flow for r in readings[rate])
+        points.append((rate, round(minor, 1), round(major, 1)))
+        passes = passes and minor >= MIN_MINOR_SHARE * rate
+    weight = None if den <= 0.0 else round(num / den, 2)
+    reason = ""
+    if not passes or weight is None:
+        reason = "the minor stream passed almost nothing beside the saturated major (priority)"
+    elif major_alone < (1.0 - SATURATION_MARGIN) * supply:
+        reason = (f"the major movement alone passed {major_alone:g} veh/h, below the "
+                  f"outgoing link's {supply:g}: the link's capacity does not bind it")
+    elif weight <= 1.0 + WEIGHT_MARGIN:
+        reason = "at most 1: the merge costs no more than the minor stream's own vehicles"
+    if weight is not None and not reason:
+        weight = min(max(weight, MIN_MERGE_WEIGHT), MAX_MERGE_WEIGHT)
+    return MergeEstimate(weight=weight, written=not reason, reason=reason, points=tuple(points),
+                         supply=round(supply, 1), major_alone=major_alone)
 
 
 @dataclass(frozen=True)

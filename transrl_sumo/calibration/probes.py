@@ -21,6 +21,14 @@ at a junction do interact (measured on two-route: a reference probe delivered 41
 one beside it, 3270 alone). In SUMO's meso without ``meso_junction_control`` streams cross a
 junction as if each had priority, and only shared links count.
 
+A **merge probe** measures what a merging stream costs the merge: at an outgoing link j
+entered by two or more of the paths' movements, the **major** movement (from the incoming
+link of the largest CTM capacity) is saturated as above while one **minor** movement is fed
+at a fixed rate (shares :data:`MERGE_RATE_SHARES` of the minor link's CTM capacity; it queues
+if the merge passes less); both are counted at the end of j. One probe per minor movement and
+rate; the other minor links carry nothing meanwhile. (Saturating both at once is no probe:
+on the corridor's zipper merge SUMO then jammed the merge, 0-350 veh/h.)
+
 **Light routes** measure free-flow travel times: one route ``[p, e, s]`` per used link ``e``,
 with ``p`` and ``s`` its predecessor and successor used most often on the scenario's paths
 (``[e, s]`` for an origin link, ``[p, e]`` for a link no path continues from); the time from
@@ -35,6 +43,7 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
+from transrl_sumo.ctm.network import link_fundamental_diagram
 from transrl_sumo.scenario.model import (
     ODPair,
     RoadNetwork,
@@ -80,6 +89,122 @@ class MovementProbe:
         """What a probe running at the same time must not use."""
         return (*(f"edge:{e}" for e in self.route), *(f"node:{n}" for n in self.nodes))
 
+    @property
+    def key(self) -> tuple[str, ...]:
+        """Identifies the probe among a plan's probes (its route)."""
+        return self.route
+
+    @property
+    def streams(self) -> tuple[Stream, ...]:
+        """What SUMO is fed: the route, saturated from ``lanes + 1`` waiting vehicles."""
+        return (Stream(self.route, self.lanes, None),)
+
+
+@dataclass(frozen=True)
+class Stream:
+    """One route a probe feeds: saturated (``rate`` None: ``lanes + 1`` vehicles kept
+    waiting to be inserted) or at ``rate`` veh/h (vehicles due at even times; they wait to
+    be inserted when the link cannot take them)."""
+
+    route: tuple[str, ...]
+    lanes: int
+    rate: float | None
+
+
+#: Rates of a merge probe's minor stream, shares of the minor link's CTM capacity.
+MERGE_RATE_SHARES = (0.25, 0.5)
+
+
+@dataclass(frozen=True)
+class MergeProbe:
+    """The merge of ``minor -> to_link`` into the saturated ``major -> to_link``, the minor
+    fed at ``rate`` veh/h (module docstring).
+
+    Attributes:
+        major, minor, to_link: edge ids.
+        nodes: the junctions at the ends of the three links, where junctions act.
+        lanes: lanes of ``major``.
+        rate: veh/h fed onto ``minor``.
+        start, window: the counting window, s (as :class:`MovementProbe`).
+    """
+
+    major: str
+    minor: str
+    to_link: str
+    nodes: tuple[str, ...]
+    lanes: int
+    rate: float
+    start: int
+    window: int
+
+    @property
+    def end(self) -> int:
+        """s, end of the counting window."""
+        return self.start + self.window
+
+    @property
+    def route(self) -> tuple[str, ...]:
+        """The links it uses (major, minor, the merge's outgoing link)."""
+        return (self.major, self.minor, self.to_link)
+
+    @property
+    def resources(self) -> tuple[str, ...]:
+        """What a probe running at the same time must not use."""
+        return (*(f"edge:{e}" for e in self.route), *(f"node:{n}" for n in self.nodes))
+
+    @property
+    def key(self) -> tuple[str, ...]:
+        """Identifies the probe among a plan's probes (merge, links, rate)."""
+        return ("merge", *self.route, f"{self.rate:g}")
+
+    @property
+    def streams(self) -> tuple[Stream, ...]:
+        """The saturated major movement, then the minor one at its rate."""
+        return (Stream((self.major, self.to_link), self.lanes, None),
+                Stream((self.minor, self.to_link), 0, self.rate))
+
+
+def merges(scenario: Scenario, movements: tuple[tuple[str, str], ...]
+           ) -> tuple[tuple[str, tuple[str, ...], str], ...]:
+    """(major, minors, to) for every link ``to`` that two or more movements enter, sorted by
+    ``to``: the major from the incoming link of the largest CTM capacity (ties: by id)."""
+    into: dict[str, list[str]] = {}
+    for i, j in movements:
+        into.setdefault(j, []).append(i)
+    out = []
+    for j in sorted(into):
+        if len(into[j]) < 2:
+            continue
+        ranked = sorted(into[j], key=lambda i: (-link_fundamental_diagram(scenario, i).capacity, i))
+        out.append((ranked[0], tuple(sorted(ranked[1:])), j))
+    return tuple(out)
+
+
+def make_merge_probes(scenario: Scenario, movements: tuple[tuple[str, str], ...],
+                      cycles: dict[str, float], window: float, junctions_act: bool = True,
+                      warmup: float = 60.0) -> tuple[MergeProbe, ...]:
+    """One probe per minor movement of every merge (:func:`merges`) and rate of
+    :data:`MERGE_RATE_SHARES`; window as :func:`make_probes` (from the slower of the two
+    incoming links)."""
+    network = scenario.network
+    probes = []
+    for major, minors, j in merges(scenario, movements):
+        out = network.edges[j]
+        for minor in minors:
+            slowest = max(network.edges[major].free_flow_time, network.edges[minor].free_flow_time)
+            cycle = max(cycles.get(major, 0.0), cycles.get(minor, 0.0)) or None
+            start = warmup + 1.5 * (slowest + out.free_flow_time) + (cycle or 0.0)
+            nodes = tuple(dict.fromkeys(
+                (network.edges[major].from_node, network.edges[minor].from_node,
+                 out.from_node, out.to_node))) if junctions_act else ()
+            capacity = link_fundamental_diagram(scenario, minor).capacity * 3600.0
+            for share in MERGE_RATE_SHARES:
+                probes.append(MergeProbe(
+                    major=major, minor=minor, to_link=j, nodes=nodes,
+                    lanes=network.edges[major].lanes, rate=round(share * capacity, 1),
+                    start=int(math.ceil(start)), window=probe_window(window, cycle)))
+    return tuple(probes)
+
 
 def path_movements(scenario: Scenario) -> tuple[tuple[str, str], ...]:
     """Every (i, j) of consecutive links on some path of the scenario, sorted."""
@@ -123,7 +248,8 @@ def make_probes(network: RoadNetwork, movements: tuple[tuple[str, str], ...],
     return tuple(probes)
 
 
-def colour(probes: tuple[MovementProbe, ...]) -> tuple[tuple[MovementProbe, ...], ...]:
+def colour(probes: tuple[MovementProbe | MergeProbe, ...]
+           ) -> tuple[tuple[MovementProbe | MergeProbe, ...], ...]:
     """Greedy colouring: groups of probes with pairwise disjoint resources.
 
     Probes are taken by decreasing number of conflicts (ties: by movement), each into the
@@ -135,7 +261,7 @@ def colour(probes: tuple[MovementProbe, ...]) -> tuple[tuple[MovementProbe, ...]
         for resource in probe.resources:
             users.setdefault(resource, []).append(k)
     conflicts = [len({m for r in p.resources for m in users[r]}) - 1 for p in probes]
-    order = sorted(range(len(probes)), key=lambda k: (-conflicts[k], probes[k].route))
+    order = sorted(range(len(probes)), key=lambda k: (-conflicts[k], probes[k].key))
     groups: list[list[int]] = []
     taken: list[set[str]] = []
     for k in order:
@@ -148,7 +274,7 @@ def colour(probes: tuple[MovementProbe, ...]) -> tuple[tuple[MovementProbe, ...]
         else:
             groups.append([k])
             taken.append(mine)
-    return tuple(tuple(sorted((probes[k] for k in group), key=lambda p: p.route))
+    return tuple(tuple(sorted((probes[k] for k in group), key=lambda p: p.key))
                  for group in groups)
 
 

@@ -1,7 +1,8 @@
 """The calibration from start to end: plan the runs, run them (in parallel), estimate, write.
 
 Per seed: one light-demand run (free-flow travel times of every used link) and one run per
-group of non-interacting movement probes (:func:`~transrl_sumo.calibration.probes.colour`).
+group of non-interacting movement and merge probes
+(:func:`~transrl_sumo.calibration.probes.colour`).
 Runs go to ``workers`` processes (``forkserver``; one SUMO each), or run in this process with
 one worker. The result depends only on the scenario, the SUMO version and the settings: the
 same seeds give the same file, byte for byte.
@@ -22,22 +23,29 @@ from typing import Any
 from transrl_sumo.calibration.config import CalibrationConfig
 from transrl_sumo.calibration.estimate import (
     SATURATION_MARGIN,
+    WEIGHT_MARGIN,
     LinkEstimate,
+    MergeEstimate,
     MovementEstimate,
     link_estimates,
+    merge_estimate,
     movement_estimate,
 )
 from transrl_sumo.calibration.probes import (
+    MERGE_RATE_SHARES,
+    MergeProbe,
     MovementProbe,
     colour,
     junctions_act,
     light_routes,
+    make_merge_probes,
     make_probes,
     path_movements,
     signal_cycles,
 )
 from transrl_sumo.calibration.simulate import run_light, run_probes
 from transrl_sumo.calibration.write import calibration_text, check_out
+from transrl_sumo.ctm.network import link_fundamental_diagram
 from transrl_sumo.scenario.build import find_sources
 from transrl_sumo.scenario.calibration_file import (
     default_location,
@@ -58,7 +66,7 @@ class CalibrationPlan:
         config: the settings.
         out: the file to write.
         probes: one per movement on the scenario's paths, one reference per link with
-            movements.
+            movements, then the merge probes.
         groups: the probes run together (disjoint resources).
         light: the light-demand routes (route, index of the measured link).
     """
@@ -66,8 +74,8 @@ class CalibrationPlan:
     scenario: Scenario
     config: CalibrationConfig
     out: Path
-    probes: tuple[MovementProbe, ...]
-    groups: tuple[tuple[MovementProbe, ...], ...]
+    probes: tuple[MovementProbe | MergeProbe, ...]
+    groups: tuple[tuple[MovementProbe | MergeProbe, ...], ...]
     light: tuple[tuple[tuple[str, ...], int], ...]
 
     @property
@@ -84,6 +92,7 @@ class CalibrationReport:
         file: the file written.
         runs: SUMO runs; groups: probe groups (runs per seed besides the light run).
         movements: (i, j) -> estimate, every probed movement.
+        merges: (minor, j) -> merge weight estimate, every probed minor movement of a merge.
         links: per used link, its estimate.
         seconds: wall time.
     """
@@ -92,6 +101,7 @@ class CalibrationReport:
     runs: int
     groups: int
     movements: dict[tuple[str, str], MovementEstimate]
+    merges: dict[tuple[str, str], MergeEstimate]
     links: dict[str, LinkEstimate]
     seconds: float
 
@@ -121,6 +131,8 @@ def plan_calibration(network: str | Path, config: CalibrationConfig,
     cycles = signal_cycles(scenario.network.net_file, scenario.simulation)
     probes = make_probes(scenario.network, movements, cycles, config.window,
                          junctions_act(scenario.simulation))
+    probes += make_merge_probes(scenario, movements, cycles, config.window,
+                                junctions_act(scenario.simulation))
     return CalibrationPlan(scenario=scenario, config=config, out=path, probes=probes,
                            groups=colour(probes), light=light_routes(scenario))
 
@@ -241,16 +253,36 @@ def run_calibration(plan: CalibrationPlan, progress: Callable[[int], None] | Non
                     times.setdefault(route[index], []).append(ts)
             else:
                 for probe, reading in zip(task[1], result, strict=True):
-                    readings.setdefault(probe.route, []).append(reading)
-    movements = {(p.from_link, p.to_link): movement_estimate(readings[p.route],
+                    readings.setdefault(probe.key, []).append(reading)
+    movements = {(p.from_link, p.to_link): movement_estimate(readings[p.key],
                                                              readings[(p.from_link,)])
-                 for p in plan.probes if p.to_link is not None}
+                 for p in plan.probes if isinstance(p, MovementProbe) and p.to_link is not None}
     scenario = plan.scenario
+    merges = _merge_estimates(plan, readings, movements)
     links = link_estimates(scenario.network, scenario.used_links, times)
-    write_calibration(plan.out, calibration_text(_metadata(plan), links, movements))
+    write_calibration(plan.out, calibration_text(_metadata(plan), links, movements, merges))
     return CalibrationReport(file=plan.out, runs=len(tasks), groups=len(plan.groups),
-                             movements=movements, links=links,
+                             movements=movements, merges=merges, links=links,
                              seconds=time.perf_counter() - started)
+
+
+def _merge_estimates(plan: CalibrationPlan, readings: dict[tuple[str, ...], list],
+                     movements: dict[tuple[str, str], MovementEstimate]
+                     ) -> dict[tuple[str, str], MergeEstimate]:
+    """Per minor movement of a merge, its weight from its probes' readings (the major's own
+    movement probe gives its discharge alone; the CTM's fundamental diagram of the outgoing
+    link, its supply)."""
+    by_minor: dict[tuple[str, str, str], dict[float, list]] = {}
+    for probe in plan.probes:
+        if isinstance(probe, MergeProbe):
+            by_minor.setdefault((probe.major, probe.minor, probe.to_link), {})[probe.rate] = \
+                readings[probe.key]
+    out = {}
+    for (major, minor, j), per_rate in sorted(by_minor.items()):
+        fd = link_fundamental_diagram(plan.scenario, j)
+        supply = (fd.discharge if fd.discharge is not None else fd.capacity) * 3600.0
+        out[(minor, j)] = merge_estimate(per_rate, supply, movements[(major, j)].flow)
+    return out
 
 
 def sumo_version() -> str:
@@ -276,7 +308,11 @@ def _metadata(plan: CalibrationPlan) -> dict[str, Any]:
         "light_flow_veh_h": config.light_flow,
         "light_span_s": config.light_span,
         "saturation_margin": SATURATION_MARGIN,
-        "movements_probed": sum(1 for p in plan.probes if p.to_link is not None),
+        "movements_probed": sum(1 for p in plan.probes
+                                if isinstance(p, MovementProbe) and p.to_link is not None),
+        "merge_probes": sum(1 for p in plan.probes if isinstance(p, MergeProbe)),
+        "merge_rate_shares": list(MERGE_RATE_SHARES),
+        "weight_margin": WEIGHT_MARGIN,
         "probe_groups": len(plan.groups),
         "runs": plan.runs,
     }

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from transrl_sumo.calibration.probes import MovementProbe, probe_scenario
+from transrl_sumo.calibration.probes import MergeProbe, MovementProbe, probe_scenario
 from transrl_sumo.demand import departure_times
 from transrl_sumo.scenario.model import RoadNetwork, SimulationSettings
 from transrl_sumo.sumo.session import SumoSession
@@ -48,47 +48,67 @@ class ProbeReading:
         return self.discharged * 3600.0 / self.window
 
 
+@dataclass(frozen=True)
+class MergeReading:
+    """What one merge probe measured in one run: the major and the minor movement's
+    discharge at the end of the merge's outgoing link, in the same window."""
+
+    major: ProbeReading
+    minor: ProbeReading
+
+
 def _od_index(vehicle: str) -> int:
     """``r12.345`` -> 12 (the probe scenario's vehicle names, ``{od}.{tag}``)."""
     return int(vehicle[1:vehicle.index(".")])
 
 
 def run_probes(network: RoadNetwork, simulation: SimulationSettings,
-               probes: tuple[MovementProbe, ...], seed: int) -> tuple[ProbeReading, ...]:
+               probes: tuple[MovementProbe | MergeProbe, ...], seed: int
+               ) -> tuple[ProbeReading | MergeReading, ...]:
     """Run the probes of one group together (disjoint resources) with SUMO ``--seed seed``.
 
-    Every step, each probe's insertion queue is topped up to ``lanes + 1`` vehicles waiting
-    (depart = now) on its route, inserted behind the last vehicle on i (:data:`DEPART_POS`);
-    arrivals at the route's end are counted per probe in its window ``[start, end)``. The
-    run lasts until the last window ends.
+    Each probe feeds its streams (:attr:`~transrl_sumo.calibration.probes.MovementProbe.streams`):
+    every step a saturated stream's insertion queue is topped up to ``lanes + 1`` vehicles
+    waiting (depart = now), a stream at a rate gets the vehicles due by then (evenly spaced);
+    all are inserted behind the last vehicle on their first link (:data:`DEPART_POS`).
+    Arrivals at a stream's route end are counted in its probe's window ``[start, end)``. The
+    run lasts until the last window ends. A movement probe reads one
+    :class:`ProbeReading`, a merge probe a :class:`MergeReading`.
     """
     import libsumo
 
     duration = max(p.end for p in probes)
-    routes = tuple(p.route for p in probes)
+    streams = [(k, stream) for k, probe in enumerate(probes) for stream in probe.streams]
+    routes = tuple(stream.route for _, stream in streams)
     with tempfile.TemporaryDirectory(prefix="transrl_calibration_") as tmp:
         scenario = probe_scenario(network, simulation, Path(tmp), "probes", routes, duration)
         session = SumoSession(scenario)
         session.start(seed)
         try:
-            n = len(probes)
-            target = np.array([p.lanes + 1 for p in probes])
+            n = len(streams)
+            saturated = np.array([stream.rate is None for _, stream in streams])
+            target = np.array([stream.lanes + 1 for _, stream in streams])
+            rate = np.array([0.0 if stream.rate is None else stream.rate / 3600.0
+                             for _, stream in streams])
             added = np.zeros(n, dtype=np.int64)
             waiting = np.zeros(n, dtype=np.int64)
             discharged = np.zeros(n, dtype=np.int64)
-            starts = np.array([p.start for p in probes])
-            ends = np.array([p.end for p in probes])
+            starts = np.array([probes[k].start for k, _ in streams])
+            ends = np.array([probes[k].end for k, _ in streams])
             od_ids = [od.id for od in scenario.ods]
             for t in range(duration):
-                short = np.flatnonzero(waiting < target)
+                # vehicles to add now: a saturated stream's shortfall, a rated one's due count
+                due = np.where(saturated, np.maximum(target - waiting, 0),
+                               np.floor(rate * (t + 1) + 1e-9).astype(np.int64) - added)
+                short = np.flatnonzero(due > 0)
                 if len(short):
                     ids, tags = [], []
                     for k in short:
-                        for _ in range(int(target[k] - waiting[k])):
+                        for _ in range(int(due[k])):
                             ids.append(od_ids[k])
                             tags.append(str(added[k]))
                             added[k] += 1
-                    waiting[short] = target[short]
+                    waiting[short] += due[short]
                     session.add_vehicles(ids, np.zeros(len(ids), dtype=np.int64),
                                          np.full(len(ids), t, dtype=np.int64), tags,
                                          depart_pos=DEPART_POS)
@@ -102,8 +122,11 @@ def run_probes(network: RoadNetwork, simulation: SimulationSettings,
                         discharged[k] += 1
         finally:
             session.close()
-    return tuple(ProbeReading(int(discharged[k]), probe.window)
-                 for k, probe in enumerate(probes))
+    readings: list[list[ProbeReading]] = [[] for _ in probes]
+    for s, (k, _) in enumerate(streams):
+        readings[k].append(ProbeReading(int(discharged[s]), probes[k].window))
+    return tuple(MergeReading(*r) if isinstance(probe, MergeProbe) else r[0]
+                 for probe, r in zip(probes, readings, strict=True))
 
 
 def run_light(network: RoadNetwork, simulation: SimulationSettings,

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from transrl_sumo.calibration.estimate import LinkEstimate, MovementEstimate
+from transrl_sumo.calibration.estimate import LinkEstimate, MergeEstimate, MovementEstimate
 from transrl_sumo.errors import UsageError
 from transrl_sumo.scenario.calibration_file import render_calibration
 
@@ -17,7 +17,9 @@ HEADER = (
     "wins, per field. Links: free_flow_speed = length / mean time on the link at light demand",
     "(junction delay included); no capacity (a junction's limit is in its movements, at the",
     "stop line). Movements: discharge at the stop line of a standing queue, veh/h over all",
-    "lanes, when below what the link delivers alone (the junction binds).",
+    "lanes, when below what the link delivers alone (the junction binds). Merge weights: the",
+    "supply of the merge's outgoing link one vehicle of a minor stream uses, fitted with the",
+    "major stream saturated and the minor one fed at fixed rates.",
 )
 
 
@@ -40,10 +42,12 @@ def check_out(out: Path | str, label: str = "--out") -> Path:
 
 
 def calibration_text(metadata: Mapping[str, Any], links: Mapping[str, LinkEstimate],
-                     movements: Mapping[tuple[str, str], MovementEstimate]) -> str:
+                     movements: Mapping[tuple[str, str], MovementEstimate],
+                     merges: Mapping[tuple[str, str], MergeEstimate] | None = None) -> str:
     """calibration.toml's text: links in sorted order with their measured fields, the
-    saturated movements with their per-seed values as comments, the others listed as
-    comments at the end (lower bounds, not constraints)."""
+    saturated movements with their per-seed values as comments, the merge weights written
+    with their probe points, the others listed as comments at the end (lower bounds, not
+    constraints; weights not written, with the reason)."""
     tables = {}
     for link in sorted(links):
         estimate = links[link]
@@ -62,9 +66,21 @@ def calibration_text(metadata: Mapping[str, Any], links: Mapping[str, LinkEstima
             reason = ("nothing passed" if m.saturated
                       else f"about what {i} delivers alone, {m.reference:g} veh/h")
             unsaturated.append(f"  {i} -> {j}: {m.flow:g} veh/h ({reason}; per seed {seeds})")
-    footer: Sequence[str] = ()
+    weights: list[tuple[str, str, float, str]] = []
+    unwritten: list[str] = []
+    for (i, j), merge in sorted((merges or {}).items()):
+        points = "; ".join(f"fed {rate:g}: {minor:g} + {major:g} major" for rate, minor, major
+                           in merge.points)
+        if merge.written and merge.weight is not None:
+            weights.append((i, j, merge.weight, f"merge into {merge.supply:g} veh/h: {points}"))
+        else:
+            fitted = "no fit" if merge.weight is None else f"w {merge.weight:g}"
+            unwritten.append(f"  {i} -> {j}: {fitted}, {merge.reason} ({points} veh/h)")
+    footer: list[str] = []
     if unsaturated:
-        footer = ("", "# movements not written (their discharge is a lower bound, not a",
-                  "# constraint):", *(f"#{line}" for line in unsaturated))
-    return render_calibration(metadata, tables, entries, header=HEADER) + "\n".join(
-        footer) + ("\n" if footer else "")
+        footer += ["", "# movements not written (their discharge is a lower bound, not a",
+                   "# constraint):", *(f"#{line}" for line in unsaturated)]
+    if unwritten:
+        footer += ["", "# merge weights not written:", *(f"#{line}" for line in unwritten)]
+    return render_calibration(metadata, tables, entries, header=HEADER,
+                              weights=weights) + "\n".join(footer) + ("\n" if footer else "")

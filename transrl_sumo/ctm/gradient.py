@@ -20,7 +20,8 @@ and the reverse step is ``lambda_s = lambda'_s + g_c (lambda'_next(s) - lambda'_
 terms: the adjoint of g_c, ``sum_s m_s (lambda'_next(s) - lambda'_s)``, flows back through
 ``y_c / T_c`` into sending S, receiving R, the turn demands ``D_ij = S_i N_ij / T_i`` (N_ij: the
 slots of inflow i turning to j) and the totals. The node model
-(:func:`~transrl_sumo.ctm.node_model.node_flows_block`, turn capacities included) is
+(:func:`~transrl_sumo.ctm.node_model.node_flows_block`, turn capacities and merge weights
+included) is
 differentiated in forward mode inside its own algorithm: the same steps on the same values
 (every branch decision is the kernel's), each quantity carrying its derivative with respect to
 the node's inputs ``(D_ij, R_j)``; its Jacobian is then transposed. TTT =
@@ -396,24 +397,28 @@ def _node_inputs(arrays, k, n, total, sending, receiving, sending_buf, priority_
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _node_values(arrays, k, n_in, n_out, sending_buf, turning_buf, priority_buf, receiving_buf,
-                 flows_buf, demand_buf, supply_buf, active_buf, movement_buf):
+                 flows_buf, demand_buf, supply_buf, active_buf, movement_buf, weight_buf):
     """The kernel's node flows (same calls, same arithmetic)."""
     mov = arrays.movements
     m0 = mov.ptr[k]
     capped = mov.ptr[k + 1] > m0
     if n_in == 1 and n_out == 1:
-        flows_buf[0, 0] = min(sending_buf[0], receiving_buf[0])
-        if capped and mov.capacity[m0] < flows_buf[0, 0]:
-            flows_buf[0, 0] = mov.capacity[m0]
+        if capped:
+            flows_buf[0, 0] = min(sending_buf[0], receiving_buf[0] / mov.weight[m0],
+                                  mov.capacity[m0])
+        else:
+            flows_buf[0, 0] = min(sending_buf[0], receiving_buf[0])
     elif capped:
         for ii in range(n_in):
             for jj in range(n_out):
                 movement_buf[ii, jj] = mov.capacity[m0 + ii * n_out + jj]
+                weight_buf[ii, jj] = mov.weight[m0 + ii * n_out + jj]
         node_flows_block(n_in, n_out, sending_buf, turning_buf, priority_buf, receiving_buf,
-                         flows_buf, demand_buf, supply_buf, active_buf, movement_buf)
+                         flows_buf, demand_buf, supply_buf, active_buf, movement_buf,
+                         weight_buf)
     else:
         node_flows_block(n_in, n_out, sending_buf, turning_buf, priority_buf, receiving_buf,
-                         flows_buf, demand_buf, supply_buf, active_buf, None)
+                         flows_buf, demand_buf, supply_buf, active_buf, None, None)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -423,7 +428,7 @@ def _advance(arrays, n, step, departures, capacity, total, sending, receiving, s
     step's arrivals per path to ``arrivals``. Returns False where the kernel stops (network
     empty after the last departure) before moving anything."""
     (sending_buf, priority_buf, active_buf, receiving_buf, supply_buf, turning_buf, flows_buf,
-     demand_buf, movement_buf, from_cell) = bufs
+     demand_buf, movement_buf, weight_buf, from_cell) = bufs
     links, nodes = arrays.links, arrays.nodes
     slot_ptr, slot_path = arrays.slots.cell_ptr, arrays.slots.path
     slot_next, slot_turn = arrays.slots.next, arrays.slots.turn
@@ -453,7 +458,8 @@ def _advance(arrays, n, step, departures, capacity, total, sending, receiving, s
                             turning_buf, receiving_buf, from_cell):
             continue
         _node_values(arrays, k, n_in, n_out, sending_buf, turning_buf, priority_buf,
-                     receiving_buf, flows_buf, demand_buf, supply_buf, active_buf, movement_buf)
+                     receiving_buf, flows_buf, demand_buf, supply_buf, active_buf, movement_buf,
+                     weight_buf)
         for ii in range(n_in):
             ci = nodes.in_cells[i0 + ii]
             if sending_buf[ii] <= 0.0:
@@ -511,7 +517,8 @@ def _work(arrays, n_paths):
     bufs = (np.zeros(max_in), np.zeros(max_in), np.zeros(max_in, dtype=np.bool_),
             np.zeros(max_out), np.zeros(max_out), np.zeros((max_in, max_out)),
             np.zeros((max_in, max_out)), np.zeros((max_in, max_out)),
-            np.full((max_in, max_out), np.inf), np.zeros(max_out, dtype=np.bool_))
+            np.full((max_in, max_out), np.inf), np.ones((max_in, max_out)),
+            np.zeros(max_out, dtype=np.bool_))
     return (arrays.cells.capacity.copy(), np.zeros(n_cells), np.zeros(n_cells),
             np.zeros(n_cells), np.zeros(n_cells), np.zeros(n_cells, dtype=np.bool_),
             np.zeros(n_slots), np.zeros(n_slots), np.zeros(n_cells, dtype=np.bool_),
@@ -548,14 +555,15 @@ def _forward(arrays, departures, n_steps, every):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _node_tangent(n_in, n_out, sending, turning, priority, receiving, flows, demand,
-                  supply, active, movement, capped, empty_seed, dbeta, dsupply, dweight, dbest,
-                  dq):
+                  supply, active, movement, weight, capped, empty_seed, dbeta, dsupply, dweight,
+                  dbest, dq):
     """:func:`~transrl_sumo.ctm.node_model.node_flows_block` (same values, same branches) with
     forward-mode derivatives with respect to ``x = (D_ij row by row, R_j)``, D_ij the demand of
     inflow i for turn j and R_j the receiving of outflow j. Writes ``dq[i, :]``, the derivative
     of inflow i's total flow (an inflow without demand, ``empty_seed[i]``, is treated as
     demand-constrained with infinitesimal demand: it takes its D_ij from the supply of the turns
-    ``j`` with ``R_j > EPS``; its own flow is not in ``dq``)."""
+    ``j`` with ``R_j > EPS``; its own flow is not in ``dq``). ``weight`` (merge weights) is read
+    only where ``capped``."""
     nx = n_in * n_out + n_out
     for i in range(n_in):
         for x in range(nx):
@@ -577,15 +585,16 @@ def _node_tangent(n_in, n_out, sending, turning, priority, receiving, flows, dem
         if empty_seed[i]:
             for j in range(n_out):
                 if receiving[j] > EPS:
-                    dsupply[j, i * n_out + j] -= 1.0
+                    dsupply[j, i * n_out + j] -= weight[i, j] if capped else 1.0
     if n_in == 1 and n_out == 1:
-        flows[0, 0] = min(sending[0], receiving[0])
+        w = weight[0, 0] if capped else 1.0
+        flows[0, 0] = min(sending[0], receiving[0] / w)
         if capped and movement[0, 0] < flows[0, 0]:
             flows[0, 0] = movement[0, 0]
-        elif sending[0] <= receiving[0]:
+        elif sending[0] <= receiving[0] / w:
             dq[0, 0] = 1.0
         else:
-            dq[0, 1] = 1.0
+            dq[0, 1] = 1.0 / w
         return
     for i in range(n_in):
         for j in range(n_out):
@@ -600,22 +609,23 @@ def _node_tangent(n_in, n_out, sending, turning, priority, receiving, flows, dem
         best_i = -1
         best_a = np.inf
         for j in range(n_out):
-            weight = 0.0
+            total = 0.0
             for x in range(nx):
                 dweight[x] = 0.0
             for i in range(n_in):
                 if active[i] and demand[i, j] > EPS:
-                    weight += priority[i] * turning[i, j]
+                    w = weight[i, j] if capped else 1.0
+                    total += priority[i] * turning[i, j] * w
                     for x in range(nx):
-                        dweight[x] += priority[i] * dbeta[i, j, x]
-            if weight > 0.0:
-                a = max(supply[j], 0.0) / weight
+                        dweight[x] += priority[i] * dbeta[i, j, x] * w
+            if total > 0.0:
+                a = max(supply[j], 0.0) / total
                 if a < best_a:
                     best_a = a
                     best_j = j
                     positive = 1.0 if supply[j] >= 0.0 else 0.0
                     for x in range(nx):
-                        dbest[x] = (positive * dsupply[j, x] - a * dweight[x]) / weight
+                        dbest[x] = (positive * dsupply[j, x] - a * dweight[x]) / total
         if capped:
             for i in range(n_in):
                 if active[i]:
@@ -644,10 +654,11 @@ def _node_tangent(n_in, n_out, sending, turning, priority, receiving, flows, dem
                 any_demand_constrained = True
                 active[i] = False
                 for j in range(n_out):
+                    w = weight[i, j] if capped else 1.0
                     flows[i, j] = demand[i, j]
-                    supply[j] -= demand[i, j]
+                    supply[j] -= demand[i, j] if not capped else w * demand[i, j]
                     dq[i, i * n_out + j] = 1.0
-                    dsupply[j, i * n_out + j] -= 1.0
+                    dsupply[j, i * n_out + j] -= w
         if any_demand_constrained:
             continue
         for i in range(n_in):
@@ -657,11 +668,12 @@ def _node_tangent(n_in, n_out, sending, turning, priority, receiving, flows, dem
                 for x in range(nx):
                     dq[i, x] = priority[i] * dbest[x]
                 for j in range(n_out):
+                    w = weight[i, j] if capped else 1.0
                     flows[i, j] = q * turning[i, j]
-                    supply[j] -= flows[i, j]
+                    supply[j] -= flows[i, j] if not capped else w * flows[i, j]
                     for x in range(nx):
-                        dsupply[j, x] -= (priority[i] * dbest[x] * turning[i, j]
-                                          + q * dbeta[i, j, x])
+                        dsupply[j, x] -= w * (priority[i] * dbest[x] * turning[i, j]
+                                              + q * dbeta[i, j, x])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -674,7 +686,7 @@ def _reverse_step(arrays, step, m, lam_next, arrival_adjoint, out_adjoint, lam, 
     the step, ``out_adjoint`` (per slot: the objective's weight on the link counts it
     crosses)."""
     (sending_buf, priority_buf, active_buf, receiving_buf, supply_buf, turning_buf, flows_buf,
-     demand_buf, movement_buf, from_cell) = bufs
+     demand_buf, movement_buf, weight_buf, from_cell) = bufs
     dbeta, dsupply, dweight, dbest, dq, empty_seed = tangent_bufs
     (j_ptr, t_ptr, store_j, store_turning, store_sending, store_recv, store_from,
      store_seed) = node_store
@@ -729,9 +741,11 @@ def _reverse_step(arrays, step, m, lam_next, arrival_adjoint, out_adjoint, lam, 
                 for ii in range(n_in):
                     for jj in range(n_out):
                         movement_buf[ii, jj] = mov.capacity[m0 + ii * n_out + jj]
+                        weight_buf[ii, jj] = mov.weight[m0 + ii * n_out + jj]
             _node_tangent(n_in, n_out, sending_buf, turning_buf, priority_buf,
                           receiving_buf, flows_buf, demand_buf, supply_buf, active_buf,
-                          movement_buf, capped, empty_seed, dbeta, dsupply, dweight, dbest, dq)
+                          movement_buf, weight_buf, capped, empty_seed, dbeta, dsupply,
+                          dweight, dbest, dq)
             for ii in range(n_in):
                 for x in range(nx):
                     store_j[j_ptr[k] + ii * nx + x] = dq[ii, x]

@@ -14,7 +14,7 @@ paths. Each step:
    (receiving capped by a link's discharge capacity while an incoming cell is congested)
    (:func:`~transrl_sumo.ctm.node_model.general_node_flows`) with turning fractions given by the
    path composition of each incoming cell and priorities equal to incoming capacities, and
-   the node's turn capacities, if it has any (:class:`MovementArrays`,
+   the node's turn capacities and merge weights, if it has any (:class:`MovementArrays`,
    :func:`~transrl_sumo.ctm.node_model.capped_node_flows`);
 4. each boundary flow is split over paths by their occupancy share of the upstream cell, which
    keeps the paths' order (FIFO) at diverges; a slot's share is stored with the slot it leaves
@@ -83,11 +83,13 @@ class NodeArrays(NamedTuple):
 
 
 class MovementArrays(NamedTuple):
-    """Turn capacities per node: node k's are ``capacity[ptr[k]:ptr[k + 1]]``, empty if it has
-    none, else its (n_in, n_out) movements (in the order of ``NodeArrays``) row by row."""
+    """Turn capacities and merge weights per node: node k's are ``capacity[ptr[k]:ptr[k + 1]]``
+    and ``weight[ptr[k]:ptr[k + 1]]``, empty if it has none, else its (n_in, n_out) movements
+    (in the order of ``NodeArrays``) row by row."""
 
-    ptr: np.ndarray  # (K + 1,) int64 offsets into capacity
+    ptr: np.ndarray  # (K + 1,) int64 offsets into capacity and weight
     capacity: np.ndarray  # float64, veh per step; inf for a movement without a capacity
+    weight: np.ndarray  # float64, supply of the outflow used per vehicle; 1 for none
 
 
 class PathArrays(NamedTuple):
@@ -155,6 +157,7 @@ def run_ctm(arrays, departures, n_steps, record_cells):
     node_in_ptr, node_in = nodes.in_ptr, nodes.in_cells
     node_out_ptr, node_out = nodes.out_ptr, nodes.out_cells
     node_movement_ptr, node_movement = arrays.movements.ptr, arrays.movements.capacity
+    node_weight = arrays.movements.weight
     path_queue, queue_slot = arrays.paths.queue, arrays.paths.queue_slot
     slot_ptr, slot_path = arrays.slots.cell_ptr, arrays.slots.path
     slot_next, slot_turn = arrays.slots.next, arrays.slots.turn
@@ -208,6 +211,7 @@ def run_ctm(arrays, departures, n_steps, record_cells):
     flows_buf = np.zeros((max_in, max_out))
     demand_buf = np.zeros((max_in, max_out))
     movement_buf = np.full((max_in, max_out), np.inf)
+    weight_buf = np.ones((max_in, max_out))
     denominator_buf = np.zeros(max_out)
     step = 0
     for step in range(n_steps):
@@ -288,21 +292,24 @@ def run_ctm(arrays, departures, n_steps, record_cells):
             m0 = node_movement_ptr[k]
             capped = node_movement_ptr[k + 1] > m0
             if n_in == 1 and n_out == 1:
-                flows_buf[0, 0] = min(sending_buf[0], receiving_buf[0])
-                if capped and node_movement[m0] < flows_buf[0, 0]:
-                    flows_buf[0, 0] = node_movement[m0]
+                if capped:
+                    flows_buf[0, 0] = min(sending_buf[0], receiving_buf[0] / node_weight[m0],
+                                          node_movement[m0])
+                else:
+                    flows_buf[0, 0] = min(sending_buf[0], receiving_buf[0])
             else:
                 if capped:
                     for ii in range(n_in):
                         for jj in range(n_out):
                             movement_buf[ii, jj] = node_movement[m0 + ii * n_out + jj]
+                            weight_buf[ii, jj] = node_weight[m0 + ii * n_out + jj]
                     node_flows_block(n_in, n_out, sending_buf, turning_buf, priority_buf,
                                      receiving_buf, flows_buf, demand_buf, supply_buf,
-                                     active_buf, movement_buf)
+                                     active_buf, movement_buf, weight_buf)
                 else:
                     node_flows_block(n_in, n_out, sending_buf, turning_buf, priority_buf,
                                      receiving_buf, flows_buf, demand_buf, supply_buf,
-                                     active_buf, None)
+                                     active_buf, None, None)
             # 4. split every turning flow over the paths making that turn (occupancy shares)
             for ii in range(n_in):
                 ci = node_in[i0 + ii]

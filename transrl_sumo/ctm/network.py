@@ -25,6 +25,8 @@ Turn capacities (optional, per movement): ``scenario.movement_params[(i, j)]`` (
 a constraint of the node model at the node between the last cell of link i and the first cell
 of link j, ``C_ij dt / 3600`` veh per step for movement (i, j) alone (FIFO of link i kept, see
 :mod:`transrl_sumo.ctm.node_model`); under a mismatch it is scaled by link i's capacity factor.
+Merge weights (optional, per movement): ``scenario.movement_weights[(i, j)]`` = w, each vehicle
+of the movement uses w of link j's supply at that node (unchanged under a mismatch).
 A movement whose links are not both on some path is dropped (it carries nothing); origin queues
 and sinks have none.
 
@@ -431,10 +433,12 @@ def _node_topology(scenario: Scenario, used: list[str], origins: list[str], road
 def _movement_capacities(scenario: Scenario, config: CTMConfig, link_index: dict[str, int],
                          road: _RoadCells, topology: _Topology,
                          file: Path) -> MovementArrays:
-    """The turn capacities (:class:`~transrl_sumo.ctm.kernel.MovementArrays`): offsets
-    (K + 1,) and, for each node with a movement of ``scenario.movement_params`` between
-    two used links, its (n_in, n_out) block row by row, ``C dt / 3600`` veh per step (C veh/h;
-    times link i's capacity factor under a mismatch), ``np.inf`` for the other movements.
+    """The turn capacities and merge weights (:class:`~transrl_sumo.ctm.kernel.MovementArrays`):
+    offsets (K + 1,) and, for each node with a movement of ``scenario.movement_params`` or
+    ``scenario.movement_weights`` between two used links, its (n_in, n_out) blocks row by row:
+    capacities ``C dt / 3600`` veh per step (C veh/h; times link i's capacity factor under a
+    mismatch), ``np.inf`` for the other movements; weights as given (not perturbed by a
+    mismatch, which scales capacities), 1 for the other movements.
 
     Raises:
         ScenarioError: if a movement's links do not meet at a node.
@@ -444,24 +448,36 @@ def _movement_capacities(scenario: Scenario, config: CTMConfig, link_index: dict
     if config.mismatch is not None:
         factor = mismatch_factors(len(link_index), *config.mismatch,
                                   seed=config.mismatch_seed)[:, 1]
-    blocks: dict[int, np.ndarray] = {}
-    for (a, b), capacity in sorted(scenario.movement_params.items()):
+    blocks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def place(a: str, b: str) -> tuple[tuple[np.ndarray, np.ndarray], tuple[int, int]] | None:
+        """The node's (capacity, weight) blocks and the movement's place in them."""
         if a not in link_index or b not in link_index:
-            continue  # on no path: it carries nothing
+            return None  # on no path: it carries nothing
         if edges[a].to_node != edges[b].from_node:
             raise ScenarioError(file, f"movement {a!r} -> {b!r}: {a!r} does not end where "
                                 f"{b!r} starts")
         k = topology.index[edges[a].to_node]
-        block = blocks.setdefault(k, np.full((len(topology.incoming[k]),
-                                              len(topology.outgoing[k])), np.inf))
-        i, j = link_index[a], link_index[b]
-        block[topology.incoming[k].index(int(road.last[i])),
-              topology.outgoing[k].index(int(road.first[j]))] = (capacity * config.dt / 3600.0
-                                                                 * factor[i])
-    sizes = [blocks[k].size if k in blocks else 0 for k in range(len(topology.incoming))]
+        shape = (len(topology.incoming[k]), len(topology.outgoing[k]))
+        block = blocks.setdefault(k, (np.full(shape, np.inf), np.ones(shape)))
+        return block, (topology.incoming[k].index(int(road.last[link_index[a]])),
+                       topology.outgoing[k].index(int(road.first[link_index[b]])))
+
+    for (a, b), capacity in sorted(scenario.movement_params.items()):
+        if (found := place(a, b)) is not None:
+            (capacities, _), at = found
+            capacities[at] = capacity * config.dt / 3600.0 * factor[link_index[a]]
+    for (a, b), weight in sorted(scenario.movement_weights.items()):
+        if (found := place(a, b)) is not None:
+            (_, weights), at = found
+            weights[at] = weight
+    sizes = [blocks[k][0].size if k in blocks else 0 for k in range(len(topology.incoming))]
     ptr = np.cumsum([0] + sizes).astype(np.int64)
-    flat = [blocks[k].ravel() for k in sorted(blocks)]
-    return MovementArrays(ptr=ptr, capacity=np.concatenate(flat) if flat else np.zeros(0))
+    capacity_flat = [blocks[k][0].ravel() for k in sorted(blocks)]
+    weight_flat = [blocks[k][1].ravel() for k in sorted(blocks)]
+    return MovementArrays(
+        ptr=ptr, capacity=np.concatenate(capacity_flat) if capacity_flat else np.zeros(0),
+        weight=np.concatenate(weight_flat) if weight_flat else np.zeros(0))
 
 
 def _csr(groups: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:

@@ -22,6 +22,13 @@ links goes to the other inflows (invariance and maximality as above). A movement
 demand fits, ``S_i beta_ij <= C_ij``, cannot bind and is skipped, so when no movement capacity
 binds the flows are bit for bit those of :func:`general_node_flows`.
 
+Merge weights, ``weight[i, j]`` = w_ij > 0: each vehicle of movement (i, j) uses w_ij units of
+outflow j's supply, ``sum_i w_ij q_ij <= R_j`` (a merging stream that needs larger gaps, e.g. a
+zipper or an on-ramp, costs the merge more than one vehicle's share). In the generic class
+this is the same supply constraint with weighted demand: the reduction factor of j is
+``R~_j / sum_i alpha_i beta_ij w_ij``, and a fixed flow takes ``w_ij q_ij`` of the supply.
+With every weight 1 the flows are bit for bit those without weights (products by 1.0).
+
 The functions are compiled with numba and are called inside the loading loop; they are also
 plain callables for tests.
 """
@@ -55,14 +62,18 @@ def general_node_flows(sending: np.ndarray, turning: np.ndarray, priority: np.nd
 
 @njit(cache=True)
 def capped_node_flows(sending: np.ndarray, turning: np.ndarray, priority: np.ndarray,
-                      receiving: np.ndarray, movement: np.ndarray) -> np.ndarray:
+                      receiving: np.ndarray, movement: np.ndarray,
+                      weight: np.ndarray | None = None) -> np.ndarray:
     """:func:`general_node_flows` with turn capacities ``movement[i, j]`` = C_ij, the most
-    movement (i, j) passes (veh per step; ``np.inf`` where it has none), shape (I, J)."""
+    movement (i, j) passes (veh per step; ``np.inf`` where it has none), shape (I, J), and
+    merge weights ``weight[i, j]`` = w_ij (supply used per vehicle; None: all 1)."""
     n_in, n_out = turning.shape
     flows = np.empty((n_in, n_out))
+    if weight is None:
+        weight = np.ones((n_in, n_out))
     node_flows_block(n_in, n_out, sending, turning, priority, receiving, flows,
                      np.empty((n_in, n_out)), np.empty(n_out), np.empty(n_in, dtype=np.bool_),
-                     movement)
+                     movement, weight)
     return flows
 
 
@@ -75,18 +86,19 @@ def node_flows_into(sending: np.ndarray, turning: np.ndarray, priority: np.ndarr
     nothing per node and step."""
     n_in, n_out = turning.shape
     node_flows_block(n_in, n_out, sending, turning, priority, receiving, flows, demand, supply,
-                     active, None)
+                     active, None, None)
 
 
 @njit(cache=True)
 def node_flows_block(n_in: int, n_out: int, sending: np.ndarray, turning: np.ndarray,
                      priority: np.ndarray, receiving: np.ndarray, flows: np.ndarray,
                      demand: np.ndarray, supply: np.ndarray, active: np.ndarray,
-                     movement: np.ndarray | None) -> None:
+                     movement: np.ndarray | None, weight: np.ndarray | None) -> None:
     """:func:`node_flows_into` on the leading ``n_in`` x ``n_out`` block of larger buffers
     (the loading loop reuses one set of buffers for every node without taking views), with
-    the turn capacities ``movement`` (veh per step, ``np.inf`` for none, same block) unless
-    it is None (numba then compiles the function without them)."""
+    the turn capacities ``movement`` (veh per step, ``np.inf`` for none, same block) and the
+    merge weights ``weight`` (same block) unless they are None (both or neither; numba then
+    compiles the function without them)."""
     for i in range(n_in):
         for j in range(n_out):
             flows[i, j] = 0.0
@@ -102,12 +114,15 @@ def node_flows_block(n_in: int, n_out: int, sending: np.ndarray, turning: np.nda
         best_i = -1  # >= 0: the most restrictive constraint is movement (best_i, best_j)
         best_a = np.inf
         for j in range(n_out):
-            weight = 0.0
+            total = 0.0
             for i in range(n_in):
                 if active[i] and demand[i, j] > EPS:
-                    weight += priority[i] * turning[i, j]
-            if weight > 0.0:
-                a = max(supply[j], 0.0) / weight
+                    if weight is None:
+                        total += priority[i] * turning[i, j]
+                    else:
+                        total += priority[i] * turning[i, j] * weight[i, j]
+            if total > 0.0:
+                a = max(supply[j], 0.0) / total
                 if a < best_a:
                     best_a = a
                     best_j = j
@@ -142,7 +157,7 @@ def node_flows_block(n_in: int, n_out: int, sending: np.ndarray, turning: np.nda
                 active[i] = False
                 for j in range(n_out):
                     flows[i, j] = demand[i, j]
-                    supply[j] -= demand[i, j]
+                    supply[j] -= demand[i, j] if weight is None else weight[i, j] * demand[i, j]
         if any_demand_constrained:
             continue
         # otherwise every inflow competing for best_j (for a movement: inflow best_i alone) is
@@ -153,4 +168,4 @@ def node_flows_block(n_in: int, n_out: int, sending: np.ndarray, turning: np.nda
                 q = best_a * priority[i]
                 for j in range(n_out):
                     flows[i, j] = q * turning[i, j]
-                    supply[j] -= flows[i, j]
+                    supply[j] -= flows[i, j] if weight is None else weight[i, j] * flows[i, j]

@@ -11,9 +11,14 @@ Schema (units and bounds as in scenario.toml)::
     free_flow_speed = 25.2    # discharge_capacity (veh/h/lane)
 
     [[movements]]             # turn capacities, veh/h over all lanes of the movement,
-    from = "e_r1a"            # parsed by scenario.load.read_movements
+    from = "e_r1a"            # and merge weights, parsed by scenario.load.read_movement_tables
     to = "e_r1b"
     capacity = 1780.0
+
+    [[movements]]             # a merge weight alone: each vehicle of 7_6 uses 1.5 vehicles
+    from = "7_6"              # of 6_8's supply
+    to = "6_8"
+    weight = 1.5
 
 **Where it is found** (:func:`find_calibration`, used by :func:`apply_calibration`, which the
 scenario loader calls): ``calibration.toml`` beside ``scenario.toml``; else, for a scenario
@@ -24,9 +29,9 @@ what the measurements depend on. ``calibrate`` writes to the first of these plac
 write (:func:`default_location`); a file written anywhere else (``--out``) is not loaded.
 
 **Precedence**, per field: a value given in scenario.toml (``[links.ID]`` field, or a
-``[[movements]]`` pair) wins over calibration.toml's. The file found enters the scenario's
-fingerprint (:attr:`Scenario.calibration_file`), so every model-dependent cache key follows it;
-without one the keys are what they were.
+``[[movements]]`` pair's capacity or weight) wins over calibration.toml's. The file found
+enters the scenario's fingerprint (:attr:`Scenario.calibration_file`), so every
+model-dependent cache key follows it; without one the keys are what they were.
 
 A file that does not parse or fit the network is a one-line
 :class:`~transrl_sumo.errors.ScenarioError` naming it (``calibrate`` does not read it: it loads
@@ -51,7 +56,7 @@ from transrl_sumo.scenario.build import NetworkSources, sources_hash
 from transrl_sumo.scenario.load import (
     _Reader,
     read_link_tables,
-    read_movements,
+    read_movement_tables,
     read_scenario_toml,
 )
 from transrl_sumo.scenario.model import LinkModelParams, RoadNetwork, SimulationSettings
@@ -73,12 +78,14 @@ class Calibration:
         file: where it was read.
         links: per link, the calibrated parameters (None: not calibrated).
         movements: (from, to) -> capacity, veh/h.
+        weights: (from, to) -> merge weight.
         metadata: the ``[calibration]`` table.
     """
 
     file: Path
     links: Mapping[str, LinkModelParams]
     movements: Mapping[tuple[str, str], float]
+    weights: Mapping[tuple[str, str], float]
     metadata: Mapping[str, Any]
 
 
@@ -126,8 +133,9 @@ def read_calibration(file: Path, network: RoadNetwork) -> Calibration:
     if not isinstance(metadata, dict):
         top.fail("calibration must be a table of metadata")
     links = read_link_tables(file, top, network)
-    movements = read_movements(file, top.raw("movements", []), network)
-    return Calibration(file=file, links=links, movements=movements, metadata=metadata)
+    movements, weights = read_movement_tables(file, top.raw("movements", []), network)
+    return Calibration(file=file, links=links, movements=movements, weights=weights,
+                       metadata=metadata)
 
 
 def merge_links(explicit: Mapping[str, LinkModelParams], calibrated: Mapping[str, LinkModelParams],
@@ -154,28 +162,31 @@ def merge_links(explicit: Mapping[str, LinkModelParams], calibrated: Mapping[str
 
 def merge_movements(explicit: Mapping[tuple[str, str], float],
                     calibrated: Mapping[tuple[str, str], float]) -> dict[tuple[str, str], float]:
-    """Calibrated turn capacities, replaced by the explicit ones where given."""
+    """Calibrated turn capacities (or merge weights), replaced by the explicit ones where
+    given."""
     return {**calibrated, **explicit}
 
 
 def apply_calibration(directory: Path, sources: NetworkSources, simulation: SimulationSettings,
                       network: RoadNetwork, link_params: Mapping[str, LinkModelParams],
                       movement_params: Mapping[tuple[str, str], float],
+                      movement_weights: Mapping[tuple[str, str], float],
                       ) -> tuple[dict[str, LinkModelParams], dict[tuple[str, str], float],
-                                 Path | None]:
-    """The scenario loader's hook: ``(link_params, movement_params, file)`` with the
-    scenario's calibration merged in (explicit values win), or unchanged and None without
-    one. Warns once when the file was measured for another network or simulation."""
+                                 dict[tuple[str, str], float], Path | None]:
+    """The scenario loader's hook: ``(link_params, movement_params, movement_weights, file)``
+    with the scenario's calibration merged in (explicit values win), or unchanged and None
+    without one. Warns once when the file was measured for another network or simulation."""
     file = find_calibration(directory, sources, simulation)
     if file is None:
-        return dict(link_params), dict(movement_params), None
+        return dict(link_params), dict(movement_params), dict(movement_weights), None
     calibration = read_calibration(file, network)
     measured = calibration.metadata.get("measured_for")
     if measured is not None and measured != measurement_key(sources, simulation):
         log.warning("%s was measured for another network or [simulation] settings; "
                     "recompute it with `transrl-sumo calibrate`", file)
     return (merge_links(link_params, calibration.links, file),
-            merge_movements(movement_params, calibration.movements), file)
+            merge_movements(movement_params, calibration.movements),
+            merge_movements(movement_weights, calibration.weights), file)
 
 
 # --------------------------------------------------------------------------- writing
@@ -204,10 +215,13 @@ def _value(value: Any) -> str:
 
 def render_calibration(metadata: Mapping[str, Any], links: Mapping[str, Mapping[str, float]],
                        movements: Sequence[tuple[str, str, float, str]],
-                       header: Sequence[str] = ()) -> str:
+                       header: Sequence[str] = (),
+                       weights: Sequence[tuple[str, str, float, str]] = ()) -> str:
     """The text of a calibration file: ``header`` comment lines, ``[calibration]``,
     ``[links."ID"]`` tables (in the given order, fields sorted) and ``[[movements]]`` entries
-    (from, to, capacity veh/h, a comment or ""). Deterministic for the same input."""
+    (from, to, capacity veh/h, a comment or ""), and ``weights`` (from, to, merge weight, a
+    comment or ""), into the same entry where a movement has both. Deterministic for the
+    same input."""
     lines = [f"# {line}" if line else "#" for line in header]
     lines += ["", "[calibration]"]
     lines += [f"{key} = {_value(value)}" for key, value in metadata.items()]
@@ -216,10 +230,17 @@ def render_calibration(metadata: Mapping[str, Any], links: Mapping[str, Mapping[
             continue
         lines += ["", f"[links.{_string(link)}]"]
         lines += [f"{key} = {_value(float(values[key]))}" for key in sorted(values)]
+    entries: dict[tuple[str, str], tuple[dict[str, float], list[str]]] = {}
     for source, target, capacity, comment in movements:
-        lines += ["", "[[movements]]" + (f"  # {comment}" if comment else ""),
-                  f"from = {_string(source)}", f"to = {_string(target)}",
-                  f"capacity = {_value(float(capacity))}"]
+        entries[(source, target)] = ({"capacity": float(capacity)}, [comment] if comment else [])
+    for source, target, weight, comment in weights:
+        values, comments = entries.setdefault((source, target), ({}, []))
+        values["weight"] = float(weight)
+        comments += [comment] if comment else []
+    for (source, target), (values, comments) in entries.items():
+        lines += ["", "[[movements]]" + (f"  # {'; '.join(comments)}" if comments else ""),
+                  f"from = {_string(source)}", f"to = {_string(target)}"]
+        lines += [f"{key} = {_value(value)}" for key, value in values.items()]
     return "\n".join(lines) + "\n"
 
 

@@ -33,6 +33,10 @@ def scenario_fingerprint(scenario: Scenario) -> str:
         # none adds nothing (old keys)
         content["movements"] = sorted([a, b, c] for (a, b), c in
                                       scenario.movement_params.items())
+    if scenario.movement_weights:
+        # the merge weights the CTM uses; none adds nothing (old keys)
+        content["movement_weights"] = sorted([a, b, w] for (a, b), w in
+                                             scenario.movement_weights.items())
     if scenario.ue_baseline_file is not None:
         # the stored UE baseline the uncontrolled ODs follow; none adds nothing (old keys)
         content["ue_baseline"] = file_digest(scenario.ue_baseline_file)

@@ -46,7 +46,7 @@ _OD_KEYS = {"id", "origin", "destination", "demand", "paths", "k", "max_overlap"
             "controlled", "baseline"}
 _OBSERVE_KEYS = {"links"}
 _LINK_KEYS = {"capacity", "jam_density", "free_flow_speed", "discharge_capacity"}
-_MOVEMENT_KEYS = {"from", "to", "capacity"}
+_MOVEMENT_KEYS = {"from", "to", "capacity", "weight"}
 _INCIDENT_KEYS = {"id", "link", "start", "end", "lanes_closed", "speed"}
 _SIMULATION_KEYS = {"mode", "meso_edge_length", "meso_junction_control", "meso_lane_queue",
                     "meso_tau_ff", "meso_tau_fj", "meso_tau_jf", "meso_tau_jj"}
@@ -65,6 +65,9 @@ MAX_REWARD_SCALE = 1e6
 MAX_PATHS = 20
 #: Largest link capacity (and discharge capacity), veh/h/lane; a freeway lane carries ~2400.
 MAX_CAPACITY_VEH_H_LANE = 5000.0
+#: Bounds of a movement's merge weight (supply of the outgoing link one of its vehicles uses).
+MIN_MERGE_WEIGHT = 0.1
+MAX_MERGE_WEIGHT = 10.0
 #: Largest jam density, veh/km/lane (2 m per vehicle; cars need about 7 m).
 MAX_JAM_DENSITY_VEH_KM_LANE = 500.0
 #: Range of edge speed limits in the network and of ``free_flow_speed``, m/s (3.6-360 km/h).
@@ -242,12 +245,14 @@ def load_scenario(directory: Path | str, *, calibration: bool = True) -> Scenari
         observe.fail("observe.links lists an edge twice")
 
     link_params = read_link_tables(file, top, network)
-    movement_params = read_movements(file, top.raw("movements", []), network)
+    movement_params, movement_weights = read_movement_tables(
+        file, top.raw("movements", []), network)
     calibration_file = None
     if calibration:
         from transrl_sumo.scenario.calibration_file import apply_calibration  # (imports this)
-        link_params, movement_params, calibration_file = apply_calibration(
-            directory, sources, simulation, network, link_params, movement_params)
+        link_params, movement_params, movement_weights, calibration_file = apply_calibration(
+            directory, sources, simulation, network, link_params, movement_params,
+            movement_weights)
 
     incident_tables = top.raw("incident", [])
     if not isinstance(incident_tables, list):
@@ -271,6 +276,7 @@ def load_scenario(directory: Path | str, *, calibration: bool = True) -> Scenari
         observed_links=observed,
         link_params=link_params,
         movement_params=movement_params,
+        movement_weights=movement_weights,
         incidents=incidents,
         simulation=simulation,
         guidance=guidance,
@@ -372,18 +378,29 @@ def read_link_tables(file: Path, top: _Reader, network: RoadNetwork
 
 
 def read_movements(file: Path, raw: Any, network: RoadNetwork) -> dict[tuple[str, str], float]:
-    """The turn capacities of a ``[[movements]]`` array (``raw``, as parsed from ``file``):
-    (from edge, to edge) -> capacity, veh/h, the most that movement passes, all its lanes
-    together (at most :data:`MAX_CAPACITY_VEH_H_LANE` per lane of ``from``).
+    """The turn capacities of a ``[[movements]]`` array (:func:`read_movement_tables`)."""
+    return read_movement_tables(file, raw, network)[0]
+
+
+def read_movement_tables(file: Path, raw: Any, network: RoadNetwork
+                         ) -> tuple[dict[tuple[str, str], float], dict[tuple[str, str], float]]:
+    """The turn capacities and merge weights of a ``[[movements]]`` array (``raw``, as parsed
+    from ``file``), each (from edge, to edge) -> value for the entries that give it:
+    ``capacity``, veh/h, the most that movement passes, all its lanes together (at most
+    :data:`MAX_CAPACITY_VEH_H_LANE` per lane of ``from``); ``weight``, the supply of ``to``
+    one vehicle of the movement uses at the merge (:data:`MIN_MERGE_WEIGHT` to
+    :data:`MAX_MERGE_WEIGHT`; 1 when not given). An entry gives at least one of them.
 
     Raises:
         ScenarioError: naming ``file`` and ``movements[i]``: not an array of tables, an unknown
             key or edge, a ``to`` that is not a successor of ``from``, a pair given twice, a
-            capacity that is not a positive finite number or above its bound.
+            capacity that is not a positive finite number or above its bound, a weight out of
+            its bounds, neither given.
     """
     if not isinstance(raw, list):
         raise ScenarioError(file, "movements must be an array of tables ([[movements]])")
     movements: dict[tuple[str, str], float] = {}
+    weights: dict[tuple[str, str], float] = {}
     first_seen: dict[tuple[str, str], int] = {}
     for i, table in enumerate(raw):
         reader = _Reader(file, table, f"movements[{i}]", _MOVEMENT_KEYS)
@@ -395,18 +412,26 @@ def read_movements(file: Path, raw: Any, network: RoadNetwork) -> dict[tuple[str
         if target not in successors:
             reader.fail(f"{reader.where}: {target!r} is not a successor of {source!r} "
                         f"(successors: {', '.join(successors) or 'none'})")
-        lanes = network.edges[source].lanes
-        capacity = reader.number("capacity", positive=True,
-                                 maximum=MAX_CAPACITY_VEH_H_LANE * lanes,
-                                 unit=f" veh/h ({MAX_CAPACITY_VEH_H_LANE:g} veh/h/lane x "
-                                 f"{lanes} lane(s) of {source!r})")
+        if reader.raw("capacity", None) is None and reader.raw("weight", None) is None:
+            reader.fail(f"{reader.where}: give a capacity (veh/h) or a weight (or both)")
         pair = (source, target)
         if pair in first_seen:
             reader.fail(f"{reader.where}: movement {source!r} -> {target!r} is already given "
                         f"in movements[{first_seen[pair]}]")
         first_seen[pair] = i
-        movements[pair] = capacity
-    return movements
+        lanes = network.edges[source].lanes
+        if reader.raw("capacity", None) is not None:
+            movements[pair] = reader.number(
+                "capacity", positive=True, maximum=MAX_CAPACITY_VEH_H_LANE * lanes,
+                unit=f" veh/h ({MAX_CAPACITY_VEH_H_LANE:g} veh/h/lane x {lanes} lane(s) of "
+                f"{source!r})")
+        if reader.raw("weight", None) is not None:
+            weight = reader.number("weight", positive=True, maximum=MAX_MERGE_WEIGHT)
+            if weight < MIN_MERGE_WEIGHT:
+                reader.fail(f"{reader.key('weight')} must be at least {MIN_MERGE_WEIGHT:g}, "
+                            f"got {weight!r}")
+            weights[pair] = weight
+    return movements, weights
 
 
 def _read_od(reader: _Reader, network: RoadNetwork, routing: RoutingGraph,

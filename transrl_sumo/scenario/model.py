@@ -292,15 +292,19 @@ class Scenario:
     #: that movement passes, all its lanes together (``[[movements]]``); a movement not listed
     #: has none. They enter the scenario's fingerprint when there are any.
     movement_params: Mapping[tuple[str, str], float] = field(default_factory=dict)
+    #: Merge weights for the CTM: (from edge, to edge) -> the supply of ``to`` one vehicle of
+    #: the movement uses (``weight`` in ``[[movements]]``; 1 where not listed), e.g. an
+    #: on-ramp merging in a zipper. They enter the scenario's fingerprint when there are any.
+    movement_weights: Mapping[tuple[str, str], float] = field(default_factory=dict)
     incidents: tuple[Incident, ...] = ()
     simulation: SimulationSettings = SimulationSettings()
     guidance: GuidanceSettings = GuidanceSettings()
     #: The stored UE baseline this scenario's ODs follow (beside scenario.toml or in the
     #: cache), None if there is none; it enters the scenario's fingerprint.
     ue_baseline_file: Path | None = None
-    #: The calibration.toml merged into link_params and movement_params (beside scenario.toml
-    #: or in the cache, :mod:`transrl_sumo.scenario.calibration_file`), None if there is none;
-    #: it enters the scenario's fingerprint.
+    #: The calibration.toml merged into link_params, movement_params and movement_weights
+    #: (beside scenario.toml or in the cache, :mod:`transrl_sumo.scenario.calibration_file`),
+    #: None if there is none; it enters the scenario's fingerprint.
     calibration_file: Path | None = None
 
     def with_mode(self, mode: str | None) -> Scenario:
