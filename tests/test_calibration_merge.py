@@ -24,6 +24,10 @@ from pathlib import Path
 import pytest
 
 from transrl_sumo.calibration import CalibrationConfig, plan_calibration, run_calibration
+from transrl_sumo.calibration.estimate import merge_estimate
+from transrl_sumo.calibration.probes import make_merge_probes, merges, path_movements
+from transrl_sumo.calibration.simulate import MergeReading, ProbeReading
+from transrl_sumo.ctm.network import link_fundamental_diagram
 from transrl_sumo.scenario import load_scenario
 from transrl_sumo.sumo_home import sumo_binary
 
@@ -131,3 +135,42 @@ def test_the_zipper_merge_weight_predicts_an_independent_run(calibrated) -> None
     assert ramp == pytest.approx(RAMP_FLOW, rel=0.05)  # the ramp flow passed
     assert SUPPLY - weight * ramp == pytest.approx(main, rel=0.05)
     assert abs(SUPPLY - ramp - main) > abs(SUPPLY - weight * ramp - main)  # unweighted: worse
+
+
+def _reading(minor: float, major: float, window: int = 3600) -> MergeReading:
+    """A merge probe's reading with these flows, veh/h (counts over ``window`` s)."""
+    return MergeReading(major=ProbeReading(round(major * window / 3600), window),
+                        minor=ProbeReading(round(minor * window / 3600), window))
+
+
+def test_merge_weight_is_the_least_squares_fit_through_the_supply() -> None:
+    """R = 3660: (425, 2965) and (795, 2555) give w = (425 x 695 + 795 x 1105) / (425^2 +
+    795^2) = 1.4364 -> 1.44 (the corridor's 7_6 -> 6_8 probes)."""
+    readings = {427.5: [_reading(425, 2965)] * 2, 855.0: [_reading(795, 2555)] * 2}
+    estimate = merge_estimate(readings, 3660.0, major_alone=3805.0)
+    assert estimate.written and estimate.weight == 1.44
+    assert estimate.points == ((427.5, 425.0, 2965.0), (855.0, 795.0, 2555.0))
+
+
+@pytest.mark.parametrize(("readings", "major_alone", "reason"), [
+    ({427.5: [_reading(15, 1875)], 855.0: [_reading(10, 1920)]}, 1880.0, "(priority)"),
+    ({427.5: [_reading(420, 865)], 855.0: [_reading(650, 865)]}, 870.0,
+     "the major movement alone passed 870 veh/h, below the outgoing link's 3660"),
+    ({427.5: [_reading(425, 3250)], 855.0: [_reading(850, 2820)]}, 3700.0, "at most 1"),
+])
+def test_merge_weight_not_written(readings, major_alone, reason) -> None:
+    estimate = merge_estimate(readings, 3660.0, major_alone)
+    assert not estimate.written and reason in estimate.reason
+    assert (estimate.weight is None) == ("at most 1" not in reason)
+
+
+def test_merges_take_the_largest_capacity_as_major(calibrated) -> None:
+    directory, _ = calibrated
+    scenario = load_scenario(directory, calibration=False)
+    movements = path_movements(scenario)
+    assert merges(scenario, movements) == (("main", ("ramp",), "down"),)
+    probes = make_merge_probes(scenario, movements, {}, 360.0)
+    capacity = link_fundamental_diagram(scenario, "ramp").capacity * 3600
+    assert [p.rate for p in probes] == [round(0.25 * capacity, 1), round(0.5 * capacity, 1)]
+    assert {p.streams[0].rate for p in probes} == {None}
+    assert all(p.streams[1].route == ("ramp", "down") and p.window == 360 for p in probes)

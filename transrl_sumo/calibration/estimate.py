@@ -78,7 +78,8 @@ class MergeEstimate:
     """A minor movement's merge weight over its probes (module docstring).
 
     Attributes:
-        weight: the fitted w (None: it could not be fitted), rounded to 0.01.
+        weight: the fitted w, rounded to 0.01 and within the format's bounds (None: the fit
+            does not apply, see ``reason``).
         written: whether it goes into calibration.toml.
         reason: why it is not written ("" if it is).
         points: (rate, minor veh/h, major veh/h) per probe, means over seeds.
@@ -111,16 +112,16 @@ def merge_estimate(readings: Mapping[float, Sequence[MergeReading]], supply: flo
         major = statistics.fmean(r.major.flow for r in readings[rate])
         points.append((rate, round(minor, 1), round(major, 1)))
         passes = passes and minor >= MIN_MINOR_SHARE * rate
-    weight = None if den <= 0.0 else round(num / den, 2)
-    reason = ""
-    if not passes or weight is None:
+    weight = None
+    if not passes or den <= 0.0:
         reason = "the minor stream passed almost nothing beside the saturated major (priority)"
     elif major_alone < (1.0 - SATURATION_MARGIN) * supply:
         reason = (f"the major movement alone passed {major_alone:g} veh/h, below the "
                   f"outgoing link's {supply:g}: the link's capacity does not bind it")
-    elif weight <= 1.0 + WEIGHT_MARGIN:
-        reason = "at most 1: the merge costs no more than the minor stream's own vehicles"
-    if weight is not None and not reason:
+    else:
+        weight = round(num / den, 2)
+        reason = ("" if weight > 1.0 + WEIGHT_MARGIN else
+                  "at most 1: the merge costs no more than the minor stream's own vehicles")
         weight = min(max(weight, MIN_MERGE_WEIGHT), MAX_MERGE_WEIGHT)
     return MergeEstimate(weight=weight, written=not reason, reason=reason, points=tuple(points),
                          supply=round(supply, 1), major_alone=major_alone)

@@ -74,8 +74,8 @@ def calibration_text(metadata: Mapping[str, Any], links: Mapping[str, LinkEstima
         if merge.written and merge.weight is not None:
             weights.append((i, j, merge.weight, f"merge into {merge.supply:g} veh/h: {points}"))
         else:
-            fitted = "no fit" if merge.weight is None else f"w {merge.weight:g}"
-            unwritten.append(f"  {i} -> {j}: {fitted}, {merge.reason} ({points} veh/h)")
+            fitted = "" if merge.weight is None else f"w {merge.weight:g}, "
+            unwritten.append(f"  {i} -> {j}: {fitted}{merge.reason} ({points} veh/h)")
     footer: list[str] = []
     if unsaturated:
         footer += ["", "# movements not written (their discharge is a lower bound, not a",
