@@ -42,6 +42,23 @@ def _isolated_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
     os.environ["TRANSRL_SUMO_CACHE"] = str(tmp_path_factory.mktemp("cache"))
 
 
+def corridor_as_recorded():
+    """The bundled corridor's CTM model before 2026-12-22: scenario.toml's [links.*] values
+    with the on-ramp 7_6 at a hand-set 300 veh/h/lane and no calibration.toml (since then the
+    corridor ships a calibration: movement capacities and a merge weight on 7_6 -> 6_8). The
+    kernel's bit-for-bit references were recorded on it, and the dense reference kernel
+    (``tests/ctm_dense_reference.py``) has neither movement capacities nor weights."""
+    from dataclasses import replace as replaced
+
+    from transrl_sumo.scenario import scenario_directory
+    from transrl_sumo.scenario.load import load_scenario
+
+    corridor = load_scenario(scenario_directory("corridor"), calibration=False)
+    params = dict(corridor.link_params)
+    params["7_6"] = replaced(params["7_6"], capacity=300.0)
+    return replaced(corridor, link_params=params)
+
+
 def tiny_toml(**replace: str) -> str:
     """The tiny scenario.toml with whole lines replaced: ``key_line_start -> new line``."""
     text = (TINY / "scenario.toml").read_text()

@@ -8,7 +8,7 @@ import hashlib
 import numpy as np
 import pytest
 
-from tests.conftest import TINY, tiny_toml
+from tests.conftest import TINY, corridor_as_recorded, tiny_toml
 from tests.ctm_dense_reference import dense_turn_out
 from transrl_sumo.ctm import CTMConfig, CTMNetwork, CTMResult, build_ctm, load
 from transrl_sumo.ctm.fundamental import mismatch_factors
@@ -315,7 +315,7 @@ def _reference_cases() -> dict[str, tuple]:
                                         ("varying", mean, _varying(n, 2, 2))]:
             cases[f"two-route-{name}-{split}"] = (two, config, vehicles, [ratios],
                                                   split == "fixed")
-    corridor = resolve_scenario("corridor")
+    corridor = corridor_as_recorded()
     n = corridor.timing.intervals
     mean = realise_demand(corridor, 0.0, None).counts
     drawn = realise_demand(corridor, 0.2, 11).counts

@@ -13,7 +13,7 @@ import functools
 import numpy as np
 import pytest
 
-from tests.conftest import TINY
+from tests.conftest import TINY, corridor_as_recorded
 from tests.ctm_dense_reference import load_dense
 from transrl_sumo.ctm import CTMConfig, CTMResult, build_ctm, load
 from transrl_sumo.ctm.loading import departures_per_step, only_paths_with_demand
@@ -40,6 +40,9 @@ def _random_ratios(scenario, seed: int) -> list[np.ndarray]:
 
 @functools.cache
 def _bundled(name: str):
+    """A bundled network; the corridor as the dense kernel can run it (no movements)."""
+    if name == "corridor":
+        return corridor_as_recorded()
     return resolve_scenario(TINY if name == "tiny" else name)
 
 
