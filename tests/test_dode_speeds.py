@@ -30,6 +30,7 @@ from transrl_sumo.estimation.dode import (
 )
 from transrl_sumo.scenario import resolve_scenario
 from transrl_sumo.scenario.synthetic import synthetic_scenario
+from transrl_sumo.settings import SettingError
 
 # A 2000 m two-lane approach to a one-lane 1800 veh/h bottleneck; the peak demand (3000 veh/h)
 # exceeds it, so the queue grows on 'in' and the bottleneck's count is its capacity.
@@ -207,3 +208,17 @@ def test_estimate_demand_command_with_speeds(tmp_path: Path, capsys) -> None:
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and "bad.csv:2: speed must be > 0, got 0" in error[0]
     assert not (tmp_path / "none").exists()
+
+
+@pytest.mark.parametrize("value", ["-1", "nan", "abc"])
+def test_a_bad_speed_weight_names_its_bound_without_none(value, tmp_path: Path, capsys) -> None:
+    """An optional setting's None is the flag left out: the message does not offer it (the
+    Python API's does)."""
+    code = main(["estimate-demand", str(TINY), "--counts", str(tmp_path / "counts.csv"),
+                 "--speed-weight", value, "--out", str(tmp_path / "out")])
+    error = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(error) == 1
+    assert "--speed-weight must be a finite number in [0, 1e+09], got" in error[0], error
+    assert "None" not in error[0]
+    with pytest.raises(SettingError, match=r"or None, got -1"):
+        DODEConfig(speed_weight=-1.0)

@@ -599,7 +599,7 @@ def _flag_message(exc: SettingError, options: Sequence[Option]) -> str:
     """The error under the flag the user typed, if the command exposes that field."""
     for option in options:
         if option.owner is exc.owner and option.name == exc.field:
-            return f"{option.flag} {exc.problem}"
+            return f"{option.flag} {exc.typed_problem}"
     return str(exc)
 
 

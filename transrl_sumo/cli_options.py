@@ -109,7 +109,8 @@ def _converter(meta: Setting) -> Callable[[str], Any]:
                 return int(text)
             return float(text) if meta.number else text
         except (ValueError, TransRLError) as exc:
-            problem = str(exc) if meta.parse is not None else f"must be {meta.expected()}"
+            problem = (str(exc) if meta.parse is not None
+                       else f"must be {meta.expected(typed=True)}")
             if meta.parse is None:
                 problem += f", got {text!r}"
             raise argparse.ArgumentTypeError(problem) from None

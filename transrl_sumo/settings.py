@@ -43,12 +43,16 @@ class SettingError(UsageError):
     Attributes:
         owner: the configuration class; field: the field's name; problem: what is wrong,
             with the bound (``"must be an integer >= 1, got 0"``).
+        typed_problem: the same for a value typed on the command line, where an optional
+            field's None cannot be typed (it is the flag left out), so it is not offered.
     """
 
-    def __init__(self, owner: type, field: str, problem: str) -> None:
+    def __init__(self, owner: type, field: str, problem: str,
+                 typed_problem: str | None = None) -> None:
         self.owner = owner
         self.field = field
         self.problem = problem
+        self.typed_problem = problem if typed_problem is None else typed_problem
         super().__init__(f"{owner.__name__}.{field} {problem}")
 
 
@@ -85,8 +89,9 @@ class Setting:
             return f"{'<' if self.high_open else '<='} {_number(high)}"
         return ""
 
-    def expected(self) -> str:
-        """What a valid value is, in words (the part after "must be")."""
+    def expected(self, typed: bool = False) -> str:
+        """What a valid value is, in words (the part after "must be"); ``typed``: for a value
+        typed as a flag's argument (no "or None": leaving the flag out gives None)."""
         if self.choices is not None:
             text = "one of " + ", ".join(str(c) for c in self.choices)
         elif self.boolean:
@@ -97,18 +102,19 @@ class Setting:
                 text += " " + self.bounds()
         if self.special:
             text += "".join(f" or {s!r}" for s in self.special)
-        if self.optional:
+        if self.optional and not typed:
             text += " or None"
         return text + (f" ({self.why})" if self.why else "")
 
-    def problem(self, value: Any) -> str | None:
-        """None if ``value`` is valid, else ``"must be ..., got ..."`` (or ``check``'s text)."""
+    def problem(self, value: Any, typed: bool = False) -> str | None:
+        """None if ``value`` is valid, else ``"must be ..., got ..."`` (or ``check``'s text);
+        ``typed`` as in :meth:`expected`."""
         if value is None:
-            return None if self.optional else f"must be {self.expected()}, got None"
+            return None if self.optional else f"must be {self.expected(typed)}, got None"
         if isinstance(value, str) and value in self.special:
             return None
         if not self._valid_kind(value):
-            return f"must be {self.expected()}, got {_show(value)}"
+            return f"must be {self.expected(typed)}, got {_show(value)}"
         return self.check(value) if self.check is not None else None
 
     def _valid_kind(self, value: Any) -> bool:
@@ -200,9 +206,10 @@ def validate(instance: Any) -> None:
         SettingError: for the first invalid field, naming the class, the field and the bound.
     """
     for name, (_, meta) in settings_of(type(instance)).items():
-        problem = meta.problem(getattr(instance, name))
+        value = getattr(instance, name)
+        problem = meta.problem(value)
         if problem is not None:
-            raise SettingError(type(instance), name, problem)
+            raise SettingError(type(instance), name, problem, meta.problem(value, typed=True))
 
 
 def check_setting(owner: type, name: str, value: Any) -> Any:
@@ -215,7 +222,7 @@ def check_setting(owner: type, name: str, value: Any) -> Any:
     _, meta = settings_of(owner)[name]
     problem = meta.problem(value)
     if problem is not None:
-        raise SettingError(owner, name, problem)
+        raise SettingError(owner, name, problem, meta.problem(value, typed=True))
     return value
 
 
