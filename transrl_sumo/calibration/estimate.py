@@ -80,19 +80,22 @@ class MergeEstimate:
     Attributes:
         weight: the fitted w, rounded to 0.01 and within the format's bounds (None: the fit
             does not apply, see ``reason``).
-        written: whether it goes into calibration.toml.
-        reason: why it is not written ("" if it is).
+        reason: why it is not written into calibration.toml ("" if it is).
         points: (rate, minor veh/h, major veh/h) per probe, means over seeds.
         supply: R_j, veh/h, the CTM's capacity of the outgoing link the fit uses.
         major_alone: veh/h, the major movement's discharge alone (its movement probe).
     """
 
     weight: float | None
-    written: bool
     reason: str
     points: tuple[tuple[float, float, float], ...]
     supply: float
     major_alone: float
+
+    @property
+    def written(self) -> bool:
+        """Whether it goes into calibration.toml."""
+        return not self.reason
 
 
 def merge_estimate(readings: Mapping[float, Sequence[MergeReading]], supply: float,
@@ -123,7 +126,7 @@ def merge_estimate(readings: Mapping[float, Sequence[MergeReading]], supply: flo
         reason = ("" if weight > 1.0 + WEIGHT_MARGIN else
                   "at most 1: the merge costs no more than the minor stream's own vehicles")
         weight = min(max(weight, MIN_MERGE_WEIGHT), MAX_MERGE_WEIGHT)
-    return MergeEstimate(weight=weight, written=not reason, reason=reason, points=tuple(points),
+    return MergeEstimate(weight=weight, reason=reason, points=tuple(points),
                          supply=round(supply, 1), major_alone=major_alone)
 
 

@@ -53,8 +53,22 @@ from transrl_sumo.scenario.model import (
 )
 
 
+class _Probe:
+    """What every probe derives from its ``route``, ``nodes``, ``start`` and ``window``."""
+
+    @property
+    def end(self) -> int:
+        """s, end of the counting window."""
+        return self.start + self.window
+
+    @property
+    def resources(self) -> tuple[str, ...]:
+        """What a probe running at the same time must not use."""
+        return (*(f"edge:{e}" for e in self.route), *(f"node:{n}" for n in self.nodes))
+
+
 @dataclass(frozen=True)
-class MovementProbe:
+class MovementProbe(_Probe):
     """One saturating probe of the movement ``from_link -> to_link`` (``to_link`` None:
     the reference probe of ``from_link``).
 
@@ -78,16 +92,6 @@ class MovementProbe:
     def route(self) -> tuple[str, ...]:
         """The probe's route: ``(i, j)``, or ``(i,)`` for a reference probe."""
         return (self.from_link,) if self.to_link is None else (self.from_link, self.to_link)
-
-    @property
-    def end(self) -> int:
-        """s, end of the counting window."""
-        return self.start + self.window
-
-    @property
-    def resources(self) -> tuple[str, ...]:
-        """What a probe running at the same time must not use."""
-        return (*(f"edge:{e}" for e in self.route), *(f"node:{n}" for n in self.nodes))
 
     @property
     def key(self) -> tuple[str, ...]:
@@ -116,7 +120,7 @@ MERGE_RATE_SHARES = (0.25, 0.5)
 
 
 @dataclass(frozen=True)
-class MergeProbe:
+class MergeProbe(_Probe):
     """The merge of ``minor -> to_link`` into the saturated ``major -> to_link``, the minor
     fed at ``rate`` veh/h (module docstring).
 
@@ -138,19 +142,9 @@ class MergeProbe:
     window: int
 
     @property
-    def end(self) -> int:
-        """s, end of the counting window."""
-        return self.start + self.window
-
-    @property
     def route(self) -> tuple[str, ...]:
         """The links it uses (major, minor, the merge's outgoing link)."""
         return (self.major, self.minor, self.to_link)
-
-    @property
-    def resources(self) -> tuple[str, ...]:
-        """What a probe running at the same time must not use."""
-        return (*(f"edge:{e}" for e in self.route), *(f"node:{n}" for n in self.nodes))
 
     @property
     def key(self) -> tuple[str, ...]:

@@ -71,7 +71,7 @@ def calibration_text(metadata: Mapping[str, Any], links: Mapping[str, LinkEstima
     for (i, j), merge in sorted((merges or {}).items()):
         points = "; ".join(f"fed {rate:g}: {minor:g} + {major:g} major" for rate, minor, major
                            in merge.points)
-        if merge.written and merge.weight is not None:
+        if merge.written:
             weights.append((i, j, merge.weight, f"merge into {merge.supply:g} veh/h: {points}"))
         else:
             fitted = "" if merge.weight is None else f"w {merge.weight:g}, "

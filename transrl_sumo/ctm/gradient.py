@@ -656,7 +656,7 @@ def _node_tangent(n_in, n_out, sending, turning, priority, receiving, flows, dem
                 for j in range(n_out):
                     w = weight[i, j] if capped else 1.0
                     flows[i, j] = demand[i, j]
-                    supply[j] -= demand[i, j] if not capped else w * demand[i, j]
+                    supply[j] -= w * demand[i, j]  # w = 1.0 uncapped: the same bits
                     dq[i, i * n_out + j] = 1.0
                     dsupply[j, i * n_out + j] -= w
         if any_demand_constrained:
@@ -670,7 +670,7 @@ def _node_tangent(n_in, n_out, sending, turning, priority, receiving, flows, dem
                 for j in range(n_out):
                     w = weight[i, j] if capped else 1.0
                     flows[i, j] = q * turning[i, j]
-                    supply[j] -= flows[i, j] if not capped else w * flows[i, j]
+                    supply[j] -= w * flows[i, j]
                     for x in range(nx):
                         dsupply[j, x] -= w * (priority[i] * dbest[x] * turning[i, j]
                                               + q * dbeta[i, j, x])

@@ -448,36 +448,28 @@ def _movement_capacities(scenario: Scenario, config: CTMConfig, link_index: dict
     if config.mismatch is not None:
         factor = mismatch_factors(len(link_index), *config.mismatch,
                                   seed=config.mismatch_seed)[:, 1]
+    # node -> its (capacity, weight) blocks, (n_in, n_out) each
     blocks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-    def place(a: str, b: str) -> tuple[tuple[np.ndarray, np.ndarray], tuple[int, int]] | None:
-        """The node's (capacity, weight) blocks and the movement's place in them."""
+    values = [(0, pair, capacity * config.dt / 3600.0 * factor[link_index[pair[0]]])
+              for pair, capacity in sorted(scenario.movement_params.items())
+              if pair[0] in link_index]
+    values += [(1, pair, weight) for pair, weight in sorted(scenario.movement_weights.items())]
+    for which, (a, b), value in values:
         if a not in link_index or b not in link_index:
-            return None  # on no path: it carries nothing
+            continue  # on no path: it carries nothing
         if edges[a].to_node != edges[b].from_node:
             raise ScenarioError(file, f"movement {a!r} -> {b!r}: {a!r} does not end where "
                                 f"{b!r} starts")
         k = topology.index[edges[a].to_node]
         shape = (len(topology.incoming[k]), len(topology.outgoing[k]))
-        block = blocks.setdefault(k, (np.full(shape, np.inf), np.ones(shape)))
-        return block, (topology.incoming[k].index(int(road.last[link_index[a]])),
-                       topology.outgoing[k].index(int(road.first[link_index[b]])))
-
-    for (a, b), capacity in sorted(scenario.movement_params.items()):
-        if (found := place(a, b)) is not None:
-            (capacities, _), at = found
-            capacities[at] = capacity * config.dt / 3600.0 * factor[link_index[a]]
-    for (a, b), weight in sorted(scenario.movement_weights.items()):
-        if (found := place(a, b)) is not None:
-            (_, weights), at = found
-            weights[at] = weight
-    sizes = [blocks[k][0].size if k in blocks else 0 for k in range(len(topology.incoming))]
-    ptr = np.cumsum([0] + sizes).astype(np.int64)
-    capacity_flat = [blocks[k][0].ravel() for k in sorted(blocks)]
-    weight_flat = [blocks[k][1].ravel() for k in sorted(blocks)]
-    return MovementArrays(
-        ptr=ptr, capacity=np.concatenate(capacity_flat) if capacity_flat else np.zeros(0),
-        weight=np.concatenate(weight_flat) if weight_flat else np.zeros(0))
+        block = blocks.setdefault(k, (np.full(shape, np.inf), np.ones(shape)))[which]
+        block[topology.incoming[k].index(int(road.last[link_index[a]])),
+              topology.outgoing[k].index(int(road.first[link_index[b]]))] = value
+    ptr = np.cumsum([0] + [blocks[k][0].size if k in blocks else 0
+                           for k in range(len(topology.incoming))]).astype(np.int64)
+    capacity, weight = ([blocks[k][which].ravel() for k in sorted(blocks)] for which in (0, 1))
+    return MovementArrays(ptr=ptr, capacity=np.concatenate(capacity) if capacity else np.zeros(0),
+                          weight=np.concatenate(weight) if weight else np.zeros(0))
 
 
 def _csr(groups: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:
