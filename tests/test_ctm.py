@@ -87,6 +87,45 @@ def test_shockwave_speed_of_the_queue_tail() -> None:
     assert slope == pytest.approx(expected, rel=0.05)
 
 
+def test_a_backward_wave_faster_than_free_flow_sets_the_cell_length() -> None:
+    """v = 5 m/s, Q = 1800 veh/h/lane, kj = 133.3 veh/km/lane: kc = 100 veh/km/lane and
+    w = Q / (kj - kc) = 15 m/s > v (a slow urban link). The CFL condition then needs cells of
+    w dt = 75 m (3 free-flow steps: 1/3 of a cell may leave per step), which the model uses
+    instead of refusing the link. Checks: cell lengths; the queue tail's shockwave
+    (mu - lambda) / (k2 - k1) = -3.0 m/s; TTT against the point queue (free flow 607 500 +
+    delay 151 875 veh·s) within 5 %: a cell 3 free-flow steps long smooths the platoons on
+    their way to the bottleneck (measured -3.9 % at dt = 5 s, -1.7 % at dt = 1 s)."""
+    slow = [(i, a, b, length, 5.0, lanes, cap) for (i, a, b, length, _, lanes, cap) in BOTTLENECK]
+    scenario = hand_scenario(slow, [["up", "bn", "down"]], [2700.0] * 3 + [0.0] * 3)
+    network = build_ctm(scenario, CTMConfig(dt=5.0))
+    up = network.link_ids.index("up")
+    fd = network.link_fd[up]
+    assert (fd.v, fd.w) == (5.0, pytest.approx(15.0))
+    links = network.arrays.links
+    assert [links.last_cell[network.link_ids.index(i)] - links.first_cell[network.link_ids.index(i)]
+            + 1 for i in ("up", "bn", "down")] == [40, 13, 6]  # floor(length / 75 m)
+    send, recv = network.arrays.cells.send, network.arrays.cells.recv
+    assert send[links.first_cell[up]] == pytest.approx(1 / 3)
+    assert recv[links.first_cell[up]] == pytest.approx(1.0)
+    result = load(network, np.array([[2700.0 * 300 / 3600] * 3 + [0.0] * 3]),
+                  [np.ones((6, 1))], record_cells=True)
+    assert result.departed[-1] == pytest.approx(675.0)
+    assert result.ttt == pytest.approx(LAMBDA * H * 4500.0 / 5.0
+                                       + LAMBDA * H**2 * (LAMBDA / MU - 1) / 2, rel=0.05)
+    first, last = links.first_cell[up], links.last_cell[up]
+    density = result.occupancy[:, first:last + 1] / 75.0  # veh/m
+    kj = 2 * JAM / 1000
+    k1, k2 = LAMBDA / 5.0, kj - MU / 15.0
+    times, tails = [], []
+    for step in range(len(density)):
+        congested = np.flatnonzero(density[step] > (k1 + k2) / 2)
+        if len(congested) and 700.0 <= step * 5.0 <= 1100.0:
+            times.append(step * 5.0)
+            tails.append(congested[0] * 75.0)
+    assert (MU - LAMBDA) / (k2 - k1) == pytest.approx(-3.0)
+    assert np.polyfit(times, tails, 1)[0] == pytest.approx(-3.0, rel=0.05)
+
+
 def test_conservation_on_two_route() -> None:
     scenario = resolve_scenario("two-route")
     network = build_ctm(scenario)

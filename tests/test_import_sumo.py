@@ -115,6 +115,28 @@ def test_tiny_demand_counts_routes_and_background_match_the_files(tiny: Path) ->
     assert "2 kept." in readme
 
 
+def test_begin_makes_a_later_sumo_time_the_scenarios_start(tmp_path: Path) -> None:
+    """Trips at 7205, 7210 and 7500 s (SUMO scenarios often start at e.g. 25200 s = 7:00):
+    without --begin the scenario starts at 7200 s (the first departure rounded down to the
+    300 s interval), so 2 + 1 vehicles fall in its two intervals, not in intervals 24 and 25 of
+    a 7800 s horizon; --begin 7500 leaves the first two out and counts them."""
+    trips = tmp_path / "late.trips.xml"
+    trips.write_text("<routes>\n" + "".join(
+        f'    <trip id="t{i}" depart="{t}" from="in" to="out"/>\n'
+        for i, t in enumerate((7205, 7210, 7500))) + "</routes>\n")
+    out = tmp_path / "late"
+    assert _import(out, TINY / "tiny.net.xml", "--routes", str(trips)) == 0
+    (od,) = load_scenario(out).ods
+    assert od.demand == pytest.approx([2 * 12.0, 1 * 12.0])  # veh/h per 300 s interval
+    readme = (out / "README.md").read_text()
+    assert "horizon of 600 s from SUMO time 7200 s (--begin: the first departure" in readme
+    assert _import(out, TINY / "tiny.net.xml", "--routes", str(trips), "--begin", "7500") == 0
+    (od,) = load_scenario(out).ods
+    assert od.demand == pytest.approx([12.0])
+    assert "Left out: 2.0 vehicles departing before the scenario's 0 s." in (
+        out / "README.md").read_text()
+
+
 def test_tiny_round_trip_ttt_equals_sumo_statistics(tiny: Path, tmp_path: Path) -> None:
     ttt, stats, vehicles = _round_trip(tiny, tmp_path, "constant:0.5,0.5")
     assert vehicles == 80 == stats["count"] and stats["teleports_total"] == 0

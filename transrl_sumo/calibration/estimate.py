@@ -4,7 +4,14 @@ Rules (every value is the mean over the seeds of the per-seed value):
 
 - **free-flow speed** of a link: its length / the mean time light-demand vehicles spent on
   it (:func:`~transrl_sumo.calibration.simulate.run_light`), within the bounds scenario.toml
-  allows; a link no vehicle crossed keeps its default.
+  allows and **no lower than 2 Q / kj** (Q, kj: the link's capacity and jam density in the CTM),
+  the speed at which the backward wave is as fast as the forward one (w = v, critical density
+  half the jam density, Daganzo's CTM's assumption). A lower light-demand speed is time spent
+  waiting at a red light or a yield line on a short link (e.g. 12.6 m crossed in 12.7 s on
+  average on the RESCO cologne8 network): a link's diagram cannot hold it (at v < Q / kj the
+  critical density would exceed the jam density), so it is floored and the measured value kept
+  as a comment; the waiting is not modelled (the junction's green share still limits its
+  movements' capacities). A link no vehicle crossed keeps its default.
 - **movement capacity** (veh/h, all lanes): the probe's discharge at the stop line, written
   only if the movement is **saturated**: it discharged at most ``1 -``
   :data:`SATURATION_MARGIN` of what its link i delivers with nothing downstream (i's
@@ -32,6 +39,7 @@ Rules (every value is the mean over the seeds of the per-seed value):
 
 from __future__ import annotations
 
+import math
 import statistics
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -136,10 +144,12 @@ class LinkEstimate:
 
     Attributes:
         free_flow_speed: m/s. travel_time: s, the mean time on it.
+        measured_speed: m/s, length / travel_time before the floor; None if not floored.
     """
 
     free_flow_speed: float | None
     travel_time: float | None
+    measured_speed: float | None = None
 
 
 def mean_flow(readings: Sequence[ProbeReading]) -> tuple[float, tuple[float, ...]]:
@@ -159,7 +169,8 @@ def movement_estimate(readings: Sequence[ProbeReading], reference: Sequence[Prob
 
 
 def free_flow_speed(length: float, travel_times: Sequence[Sequence[float]]) -> float | None:
-    """m/s: ``length`` over the mean of the per-seed mean times (s); None without any."""
+    """m/s: ``length`` over the mean of the per-seed mean times (s), within the scenario
+    format's bounds; None without any."""
     means = [statistics.fmean(ts) for ts in travel_times if ts]
     if not means or statistics.fmean(means) <= 0:
         return None
@@ -168,15 +179,19 @@ def free_flow_speed(length: float, travel_times: Sequence[Sequence[float]]) -> f
 
 
 def link_estimates(network: RoadNetwork, used: Sequence[str],
-                   travel_times: Mapping[str, Sequence[Sequence[float]]]
-                   ) -> dict[str, LinkEstimate]:
+                   travel_times: Mapping[str, Sequence[Sequence[float]]],
+                   floors: Mapping[str, float]) -> dict[str, LinkEstimate]:
     """Per used link, its free-flow speed and mean travel time (module docstring; no link
-    capacity)."""
+    capacity); ``floors``: per link the lowest speed its diagram allows, 2 Q / kj, m/s."""
     out = {}
     for link in used:
         times = travel_times.get(link, ())
         means = [statistics.fmean(ts) for ts in times if ts]
+        speed = free_flow_speed(network.edges[link].length, times)
+        floor = math.ceil(floors[link] * 100.0) / 100.0  # rounded up as the file rounds
+        floored = speed is not None and speed < floor
         out[link] = LinkEstimate(
-            free_flow_speed=free_flow_speed(network.edges[link].length, times),
-            travel_time=round(statistics.fmean(means), 2) if means else None)
+            free_flow_speed=floor if floored else speed,
+            travel_time=round(statistics.fmean(means), 2) if means else None,
+            measured_speed=speed if floored else None)
     return out

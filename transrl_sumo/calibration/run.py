@@ -45,6 +45,7 @@ from transrl_sumo.calibration.probes import (
 )
 from transrl_sumo.calibration.simulate import run_light, run_probes
 from transrl_sumo.calibration.write import calibration_text, check_out
+from transrl_sumo.ctm.fundamental import LinkFD
 from transrl_sumo.ctm.network import link_fundamental_diagram
 from transrl_sumo.scenario.build import find_sources
 from transrl_sumo.scenario.calibration_file import (
@@ -259,11 +260,19 @@ def run_calibration(plan: CalibrationPlan, progress: Callable[[int], None] | Non
                  for p in plan.probes if isinstance(p, MovementProbe) and p.to_link is not None}
     scenario = plan.scenario
     merges = _merge_estimates(plan, readings, movements)
-    links = link_estimates(scenario.network, scenario.used_links, times)
+    links = link_estimates(scenario.network, scenario.used_links, times,
+                           {link: speed_floor(link_fundamental_diagram(scenario, link))
+                            for link in scenario.used_links})
     write_calibration(plan.out, calibration_text(_metadata(plan), links, movements, merges))
     return CalibrationReport(file=plan.out, runs=len(tasks), groups=len(plan.groups),
                              movements=movements, merges=merges, links=links,
                              seconds=time.perf_counter() - started)
+
+
+def speed_floor(fd: LinkFD) -> float:
+    """m/s: the lowest free-flow speed calibrate writes for a link of diagram ``fd``, 2 Q / kj
+    (w = v; :mod:`~transrl_sumo.calibration.estimate`)."""
+    return 2.0 * fd.capacity / fd.jam_density
 
 
 def _merge_estimates(plan: CalibrationPlan, readings: dict[tuple[str, ...], list],

@@ -49,11 +49,15 @@ def calibration_text(metadata: Mapping[str, Any], links: Mapping[str, LinkEstima
     with their probe points, the others listed as comments at the end (lower bounds, not
     constraints; weights not written, with the reason)."""
     tables = {}
+    floors: list[str] = []
     for link in sorted(links):
         estimate = links[link]
         values = {}
         if estimate.free_flow_speed is not None:
             values["free_flow_speed"] = estimate.free_flow_speed
+        if estimate.measured_speed is not None:
+            floors.append(f"  {link}: {estimate.measured_speed:g} m/s measured (mean time "
+                          f"{estimate.travel_time:g} s), written {estimate.free_flow_speed:g}")
         tables[link] = values
     entries: list[tuple[str, str, float, str]] = []
     unsaturated: list[str] = []
@@ -82,5 +86,9 @@ def calibration_text(metadata: Mapping[str, Any], links: Mapping[str, LinkEstima
                    "# constraint):", *(f"#{line}" for line in unsaturated)]
     if unwritten:
         footer += ["", "# merge weights not written:", *(f"#{line}" for line in unwritten)]
+    if floors:
+        footer += ["", "# free-flow speeds floored at 2 Q / kj (below it the diagram is "
+                   "unusable; the", "# time is waiting at the junction):",
+                   *(f"#{line}" for line in floors)]
     return render_calibration(metadata, tables, entries, header=HEADER,
                               weights=weights) + "\n".join(footer) + ("\n" if footer else "")

@@ -10,6 +10,13 @@ calibrated against SUMO 1.28's default car (Krauss, tau 1 s, sigma 0.5, length 5
 downstream of a 2->1 zipper lane drop with a standing queue (the bottleneck type of the bundled
 networks), and 1 / (length + minGap) for the jam density.
 
+Slow streets: the road type's capacity is capped by Newell's car-following capacity at the
+link's default free-flow speed, ``v / (v tau + 1 / kj)`` per lane (:func:`newell_capacity`,
+tau = :data:`REACTION_TIME_S`, SUMO's default), which binds only below about 6 m/s (e.g. a
+10 km/h living street: 767 veh/h/lane, not 1550): without it a slow link's critical density
+Q / v would exceed its jam density and its diagram would not exist. A ``capacity`` given in
+the scenario is taken as it is.
+
 Free-flow speed: SUMO's drivers dawdle (Krauss sigma), which costs an almost constant
 :data:`DAWDLE_SPEED_LOSS` below the speed limit (measured: travel times 4 % above length / limit
 at 30 m/s, 9 % at 10 m/s), so the model's free-flow speed is ``limit - DAWDLE_SPEED_LOSS`` unless
@@ -46,8 +53,17 @@ ROAD_TYPE_DEFAULTS: tuple[RoadTypeDefaults, ...] = (
     RoadTypeDefaults("local", 0.0, 1550.0, 133.3),
 )
 
+#: s, the drivers' reaction time of Newell's capacity (SUMO's default ``tau``).
+REACTION_TIME_S = 1.0
+
 #: m/s lost to Krauss dawdling at free flow (fits 10-30 m/s speed limits to about 1 %).
 DAWDLE_SPEED_LOSS = 0.75
+
+
+def newell_capacity(speed: float, jam_density: float) -> float:
+    """veh/h/lane at which vehicles at ``speed`` m/s keep their reaction time's distance plus
+    the jam spacing (``jam_density`` veh/km/lane): Newell's triangular diagram's capacity."""
+    return 3600.0 * speed / (speed * REACTION_TIME_S + 1000.0 / jam_density)
 
 
 def road_type(speed: float) -> RoadTypeDefaults:

@@ -1,19 +1,23 @@
 """Discretise a scenario into cells, nodes and paths for the path-based CTM.
 
-Every link used by some path becomes a chain of ``n = floor(length / (v dt))`` cells of equal
-length ``L = length / n >= v dt`` (the CFL condition). With L > v dt the sending and receiving
-functions use the exact ratios ``v dt / L`` and ``w dt / L``:
+Every link used by some path becomes a chain of ``n = floor(length / (u dt))`` cells of equal
+length ``L = length / n >= u dt``, ``u = max(v, w)`` (the CFL condition: neither the forward nor
+the backward wave crosses more than one cell per step; u = v unless the backward wave is the
+faster, w > v, e.g. a slow urban link with a high capacity). With L > v dt the sending and
+receiving functions use the exact ratios ``v dt / L`` and ``w dt / L``:
 
     S = min(v dt / L * n, Q dt),   R = min(Q dt, w dt / L * (kj L - n)).
 
-Short links (rule): a link shorter than ``v dt`` (``floor`` gives 0 cells) becomes ONE cell of
-length ``L = v dt``, as if it were exactly one free-flow step long: S = min(n, Q dt) (everything
-in it may leave in the next step), R = min(Q dt, (w / v) (kj v dt - n)), capacity Q unchanged.
-It is an ordinary cell of the kernel, so conservation and FIFO hold as everywhere. The
-approximation: its free-flow time is rounded UP from ``length / v`` to ``dt`` (error
-``dt - length / v`` in (0, dt) s per traversal, e.g. +0.95 s on Anaheim's ``171_170`` at
-dt = 5 s), its storage is ``kj v dt`` instead of ``kj length`` (a queue spills back over it a
-little later), and ``CTMNetwork.link_free_flow_time`` is ``dt`` for it (what the model does).
+Short links (rule): a link shorter than ``u dt`` (``floor`` gives 0 cells) becomes ONE cell of
+length ``L = u dt``, as if it were exactly one step of the faster wave long; with u = v:
+S = min(n, Q dt) (everything in it may leave in the next step), R = min(Q dt, (w / v)
+(kj v dt - n)), capacity Q unchanged. It is an ordinary cell of the kernel, so conservation
+and FIFO hold as everywhere. The approximation: its free-flow time is rounded UP from
+``length / v`` to ``dt`` (error ``dt - length / v`` in (0, dt) s per traversal, e.g. +0.95 s
+on Anaheim's ``171_170`` at dt = 5 s), its storage is ``kj v dt`` instead of ``kj length`` (a
+queue spills back over it a little later), and ``CTMNetwork.link_free_flow_time`` is ``dt``
+for it (what the model does; ``dt w / v`` if w > v, where only ``v / w`` of it may leave per
+step).
 Such links are listed in ``CTMNetwork.short_links``. A link needing several cells is unchanged.
 
 Capacity drop (optional, per link): the first cell of a link with a ``discharge_capacity``
@@ -51,7 +55,13 @@ from pathlib import Path
 
 import numpy as np
 
-from transrl_sumo.ctm.fundamental import DAWDLE_SPEED_LOSS, LinkFD, mismatch_factors, road_type
+from transrl_sumo.ctm.fundamental import (
+    DAWDLE_SPEED_LOSS,
+    LinkFD,
+    mismatch_factors,
+    newell_capacity,
+    road_type,
+)
 from transrl_sumo.ctm.kernel import (
     CellArrays,
     CTMArrays,
@@ -105,12 +115,13 @@ class CTMNetwork:
     config: CTMConfig
     link_ids: tuple[str, ...]  # (L,) road links, sorted
     link_fd: tuple[LinkFD, ...]  # (L,) fundamental diagrams as modelled (mismatch applied)
-    link_free_flow_time: np.ndarray  # (L + O,) s as modelled (0 for queues, dt if short)
+    # (L + O,) s as modelled: 0 for queues, dt for a short link (dt w / v if w > v)
+    link_free_flow_time: np.ndarray
     path_od: np.ndarray  # (P,) index of the path's OD in scenario.ods
     path_index: np.ndarray  # (P,) index of the path within its OD
     path_links: tuple[np.ndarray, ...]  # per path: link indices including its queue first
     arrays: CTMArrays  # what :func:`~transrl_sumo.ctm.kernel.run_ctm` simulates
-    short_links: tuple[str, ...] = ()  # links shorter than v dt: one cell of length v dt
+    short_links: tuple[str, ...] = ()  # links shorter than max(v, w) dt: one cell of that length
 
     @property
     def n_cells(self) -> int:
@@ -138,7 +149,9 @@ class CTMNetwork:
 
 
 def link_fundamental_diagram(scenario: Scenario, link: str) -> LinkFD:
-    """The calibrated (unperturbed) fundamental diagram of a link."""
+    """The calibrated (unperturbed) fundamental diagram of a link: scenario values, else the
+    road type's (capacity capped on slow streets, :func:`~transrl_sumo.ctm.fundamental.
+    newell_capacity`)."""
     edge = scenario.network.edges[link]
     params = scenario.link_params.get(link)
     defaults = road_type(edge.speed)
@@ -146,9 +159,11 @@ def link_fundamental_diagram(scenario: Scenario, link: str) -> LinkFD:
     def pick(value: float | None, default: float) -> float:
         return default if value is None else value
 
-    v = pick(params.free_flow_speed if params else None, edge.speed - DAWDLE_SPEED_LOSS)
-    capacity = pick(params.capacity if params else None, defaults.capacity)
+    default_speed = edge.speed - DAWDLE_SPEED_LOSS
+    v = pick(params.free_flow_speed if params else None, default_speed)
     jam = pick(params.jam_density if params else None, defaults.jam_density)
+    capacity = pick(params.capacity if params else None,
+                    min(defaults.capacity, newell_capacity(default_speed, jam)))
     drop = params.discharge_capacity if params else None
     return LinkFD(v=v, capacity=capacity * edge.lanes / 3600.0,
                   jam_density=jam * edge.lanes / 1000.0,
@@ -213,8 +228,8 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
     """Discretise ``scenario`` (see module docstring).
 
     Raises:
-        ScenarioError: if the backward wave breaks the CFL condition on a link, a parameter is
-            unusable, or a loading would need more than :data:`MAX_LOADING_BYTES`.
+        ScenarioError: if a parameter is unusable, or a loading would need more than
+            :data:`MAX_LOADING_BYTES`.
     """
     config = config or CTMConfig()
     dt = config.dt
@@ -246,7 +261,8 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
         incidents=_incidents(scenario, config, link_index, fds, road),
         movements=_movement_capacities(scenario, config, link_index, road, topology, file))
     short_set = set(short)
-    fft = [dt if link in short_set else scenario.network.edges[link].length / fd.v
+    fft = [dt * max(1.0, fd.w / fd.v) if link in short_set
+           else scenario.network.edges[link].length / fd.v
            for link, fd in zip(used, fds, strict=True)]
     return CTMNetwork(
         scenario=scenario, config=config, link_ids=tuple(used), link_fd=tuple(fds),
@@ -287,10 +303,10 @@ def _fundamental_diagrams(scenario: Scenario, used: list[str],
 
 def _cells_per_link(scenario: Scenario, used: list[str], fds: list[LinkFD], dt: float,
                     file: Path) -> tuple[list[int], list[float], list[str]]:
-    """Cells of each used link, ``n = floor(length / (v dt))`` of length ``length / n`` (m), or
-    for a link shorter than ``v dt`` one cell of length ``v dt`` (the short-link rule of the
-    module docstring), after checking that the diagram is usable and that the backward wave
-    (m/s) crosses at most one cell per step of ``dt`` s (CFL).
+    """Cells of each used link, ``n = floor(length / (u dt))`` of length ``length / n`` (m) with
+    ``u = max(v, w)`` (CFL: neither wave crosses more than one cell per step of ``dt`` s), or
+    for a link shorter than ``u dt`` one cell of length ``u dt`` (the short-link rule of the
+    module docstring), after checking that the diagram is usable.
 
     Returns:
         Cells per link, cell length per link (m), and the ids of the short links.
@@ -309,14 +325,12 @@ def _cells_per_link(scenario: Scenario, used: list[str], fds: list[LinkFD], dt: 
             raise ScenarioError(file, f"link {link!r}: jam density {fd.jam_density * 1000:.1f} "
                                 "veh/km must exceed the critical density "
                                 f"{fd.critical_density * 1000:.1f} veh/km")
-        n = int(math.floor(length / (fd.v * dt) + 1e-9))
-        cell_length = length / n if n >= 1 else fd.v * dt
+        fastest = max(fd.v, fd.w)  # the faster of the two waves sets the cell length
+        n = int(math.floor(length / (fastest * dt) + 1e-9))
+        cell_length = length / n if n >= 1 else fastest * dt
         if n < 1:
             n = 1
             short.append(link)
-        if fd.w * dt > cell_length + 1e-9:
-            raise ScenarioError(file, f"link {link!r}: wave speed {fd.w:.1f} m/s exceeds the "
-                                "cell length per step (lower dt or raise the jam density)")
         cells_per_link.append(n)
         cell_lengths.append(cell_length)
     return cells_per_link, cell_lengths, short

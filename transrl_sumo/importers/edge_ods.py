@@ -4,7 +4,8 @@ Rules (each said in the scenario's README):
 
 - An edge pair is (first edge, last edge) of a vehicle's route or trip; its vehicles are counted
   by departure time into the scenario's intervals (a random flow by its mean), times
-  ``--demand-scale``; vehicles departing at or after the horizon are left out (and counted).
+  ``--demand-scale``; vehicles departing before the scenario's start (``--begin``: the releases
+  arrive here shifted so that it is 0 s) or at or after the horizon are left out (and counted).
   Vehicles whose route starts and ends on one edge are left out (an OD needs two edges).
 - The ``max_ods`` pairs with most vehicles (ties by origin, destination) become ODs with up to
   k shortest paths (:mod:`.paths`); the controlled ODs are chosen among them.
@@ -59,6 +60,7 @@ class EdgeODs:
         vehicles: vehicles in the horizon (after --demand-scale).
         dropped_pairs, dropped_vehicles: pairs beyond the bounds and their vehicles.
         late_vehicles: vehicles departing at or after the horizon.
+        early_vehicles: vehicles departing before 0 s (the scenario's start).
         same_edge_vehicles: vehicles whose route starts and ends on one edge.
         unroutable_pairs, unroutable_vehicles: trips without a path: pairs (all of whose
             vehicles are such trips) and vehicles.
@@ -71,6 +73,7 @@ class EdgeODs:
     dropped_pairs: int
     dropped_vehicles: float
     late_vehicles: float
+    early_vehicles: float
     same_edge_vehicles: float
     unroutable_pairs: int = 0
     unroutable_vehicles: float = 0.0
@@ -100,13 +103,15 @@ def edge_ods(releases: tuple[Release, ...], routing: RoutingGraph, interval: int
              max_background: int) -> EdgeODs:
     """ODs of ``releases`` (checked by :func:`check_releases`) over ``intervals`` intervals."""
     pairs: dict[tuple[str, str], _Pair] = {}
-    late = same_edge = 0.0
+    late = early = same_edge = 0.0
     for release in releases:
         bins, beyond = _bins(release, interval, intervals)
+        before = release.vehicles_between(-math.inf, 0.0)
         if release.origin == release.destination:
-            same_edge += (sum(bins) + beyond) * scale
+            same_edge += (sum(bins) + beyond + before) * scale
             continue
         late += beyond * scale
+        early += before * scale
         pair = pairs.setdefault((release.origin, release.destination),
                                 _Pair(bins=[0.0] * intervals, where=release.where))
         for i, count in enumerate(bins):
@@ -135,6 +140,7 @@ def edge_ods(releases: tuple[Release, ...], routing: RoutingGraph, interval: int
     return EdgeODs(main=tuple(main), background=tuple(background), pairs=len(ranked),
                    vehicles=sum(p.vehicles for _, p in ranked), dropped_pairs=len(rest),
                    dropped_vehicles=sum(p.vehicles for _, p in rest), late_vehicles=late,
+                   early_vehicles=early,
                    same_edge_vehicles=same_edge, unroutable_pairs=unroutable_pairs,
                    unroutable_vehicles=unroutable_vehicles)
 
@@ -145,9 +151,12 @@ def od_id(origin: str, destination: str) -> str:
 
 
 def _bins(release: Release, interval: int, intervals: int) -> tuple[list[float], float]:
-    """(vehicles per interval, vehicles at or after the horizon) of one release."""
+    """(vehicles per interval, vehicles at or after the horizon) of one release; those before
+    0 s are in neither."""
     bins = [0.0] * intervals
     if release.count == 1:
+        if release.first < 0.0:
+            return bins, 0.0
         index = int(release.first // interval)
         if index >= intervals:
             return bins, release.weight

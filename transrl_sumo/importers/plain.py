@@ -40,6 +40,8 @@ from transrl_sumo.sumo_home import sumo_binary
 
 #: The plain files netconvert writes with ``--plain-output-prefix DIR/net``.
 PLAIN_FILES = ("net.nod.xml", "net.edg.xml", "net.con.xml", "net.tll.xml", "net.typ.xml")
+#: Latest SUMO time ``--begin`` may name, s (a year).
+MAX_SOURCE_TIME_S = 365 * 86_400
 _GENERATED = re.compile(rb"<!-- generated on .*?-->\s*", re.S)
 
 
@@ -53,6 +55,9 @@ class PlainOptions:
         max_ods: the edge pairs with most vehicles that become ODs with k paths.
         max_background: further pairs kept as uncontrolled background ODs on their routes.
         zones: fringe zones of the default demand (without --routes).
+        begin: SUMO time, s, that becomes the scenario's 0 s (its first interval starts there);
+            None: the demand files' first departure rounded down to a multiple of --interval
+            (SUMO scenarios often start later than 0 s, e.g. 25200 s = 7:00).
     """
 
     routes: tuple[Path, ...] = setting((), help="SUMO routes, trips or flows file "
@@ -65,6 +70,10 @@ class PlainOptions:
                                   low=0, high=100_000)
     zones: int = setting(8, help="fringe zones of the default demand (without --routes)",
                          low=2, high=36)
+    begin: int | None = setting(None, help="SUMO time that becomes the scenario's 0 s, with "
+                                "--routes (default: the first departure rounded down to a "
+                                "multiple of --interval)", low=0, high=MAX_SOURCE_TIME_S,
+                                integer=True)
 
     def __post_init__(self) -> None:
         validate(self)
@@ -156,13 +165,16 @@ def plan_plain(source: PlainSource, notes: tuple[str, ...], built: RoadNetwork,
     interval = config.interval
     if source.releases is not None:
         check_releases(source.releases, built)
-        horizon = config.horizon or _source_horizon(source.releases, config)
+        begin = source_begin(source.releases, source.options.begin, interval)
+        releases = tuple(r.shifted(-begin) for r in source.releases) if begin else \
+            source.releases
+        horizon = config.horizon or _source_horizon(releases, config)
         intervals = horizon // interval
-        found = edge_ods(source.releases, routing, interval, intervals, config.demand_scale,
+        found = edge_ods(releases, routing, interval, intervals, config.demand_scale,
                          config.k, config.max_overlap, source.options.max_ods,
                          source.options.max_background)
         main, background = found.main, found.background
-        demand_choice = _routes_choice(source.options, found, config, horizon)
+        demand_choice = _routes_choice(source.options, found, config, horizon, begin)
     else:
         horizon = config.horizon or max(interval,
                                         STATIC_HORIZON_S // interval * interval)
@@ -190,6 +202,15 @@ def plan_plain(source: PlainSource, notes: tuple[str, ...], built: RoadNetwork,
         ods=ods, controlled=controlled, observed=observed, notes=source.notes + notes,
         choices=_choices(config, horizon, demand_choice, len(controlled), len(observed)),
         contents=_contents(directory, len(nodes), len(links), signals))
+
+
+def source_begin(releases: tuple[Release, ...], begin: int | None, interval: int) -> int:
+    """s: the SUMO time that becomes the scenario's 0 s: ``begin`` if given, else the first
+    departure of ``releases`` rounded down to a multiple of ``interval`` (0 without any)."""
+    if begin is not None:
+        return begin
+    firsts = [r.first_departure for r in releases if r.vehicles > 0]
+    return int(min(firsts) // interval) * interval if firsts else 0
 
 
 def _source_horizon(releases: tuple[Release, ...], config: ImportConfig) -> int:
@@ -240,10 +261,17 @@ def _contents(directory: Path, nodes: int, links: int, signals: int) -> tuple[st
 
 
 def _routes_choice(options: PlainOptions, found: EdgeODs, config: ImportConfig,
-                   horizon: int) -> str:
+                   horizon: int, begin: int) -> str:
+    how = "--begin" if options.begin is not None else \
+        "--begin: the first departure rounded down to a whole interval"
+    start = ("from SUMO time 0 s" if not begin else
+             f"from SUMO time {begin} s ({how}), the scenario's 0 s; the signal programs are "
+             "kept as they are, and SUMO runs the scenario from its own 0 s, so a program's "
+             f"phase at scenario time t may differ from the source's at t + {begin} s")
     text = (f"Demand: the vehicles of the demand files, by edge pair (first edge, last edge of "
             f"the route or trip), counted by departure time into {config.interval} s intervals "
-            f"over the horizon of {horizon} s, x {config.demand_scale:g} (--demand-scale); a "
+            f"over the horizon of {horizon} s {start}, x {config.demand_scale:g} "
+            "(--demand-scale); a "
             "random flow (probability, exp period) counts with its mean. "
             f"{found.pairs} edge pairs, {found.vehicles:.1f} vehicles. The "
             f"{options.max_ods} pairs with most vehicles (--max-ods) are ODs with k paths "
@@ -255,6 +283,7 @@ def _routes_choice(options: PlainOptions, found: EdgeODs, config: ImportConfig,
     for count, what in ((found.dropped_vehicles, f"vehicles of {found.dropped_pairs} smaller "
                          "pairs beyond these bounds"),
                         (found.late_vehicles, "vehicles departing at or after the horizon"),
+                        (found.early_vehicles, "vehicles departing before the scenario's 0 s"),
                         (found.same_edge_vehicles, "vehicles starting and ending on one edge"),
                         (found.unroutable_vehicles, "vehicles of trips without a path in the "
                          f"network ({found.unroutable_pairs} whole pairs; SUMO's routers "

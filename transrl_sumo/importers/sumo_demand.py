@@ -28,7 +28,7 @@ import gzip
 import math
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 from xml.parsers import expat
@@ -84,6 +84,16 @@ class Release:
     def vehicles(self) -> float:
         """All its vehicles (mean for a random flow)."""
         return self.vehicles_between(-math.inf, math.inf)
+
+    @property
+    def first_departure(self) -> float:
+        """s: the earliest departure (start of the span of a random flow)."""
+        return self.first if self.count else self.rate_begin
+
+    def shifted(self, offset: float) -> Release:
+        """The same release with every departure time moved by ``offset`` s."""
+        return replace(self, first=self.first + offset, rate_begin=self.rate_begin + offset,
+                       rate_end=self.rate_end + offset)
 
     @property
     def last_departure(self) -> float:
