@@ -174,8 +174,12 @@ def ttt_torch(network: CTMNetwork, vehicles: np.ndarray, ratios: list[np.ndarray
                             turning[ii][jj] = turning[ii][jj] + n[i] / total[c]
             priority = [max(cells.capacity[c], EPS) for c in ins]
             m0, m1 = a.movements.ptr[k], a.movements.ptr[k + 1]
-            movement = (a.movements.capacity[m0:m1].reshape(len(ins), len(outs))
-                        if m1 > m0 else None)
+            movement = None
+            if m1 > m0:  # signalised movements: saturation capacity x the step's green share
+                timed = a.movements.signal[m0:m1]
+                green = np.array([a.movements.green[r, min(step, a.movements.green.shape[1] - 1)]
+                                  if r >= 0 else 1.0 for r in timed])
+                movement = (a.movements.capacity[m0:m1] * green).reshape(len(ins), len(outs))
             weight = (a.movements.weight[m0:m1].reshape(len(ins), len(outs))
                       if m1 > m0 else None)
             if len(ins) == 1 and len(outs) == 1:

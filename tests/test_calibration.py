@@ -152,13 +152,15 @@ def test_link_values_follow_the_rules(calibrated) -> None:
     assert {("mid", "east"), ("mid", "north"), ("side", "east"), ("side", "north")} <= set(
         movements)
     assert all("capacity" not in values for values in links.values())
-    # free-flow speed: below the 15 m/s limit (dawdling), far below on the signal approaches
+    # free-flow speed: below the 15 m/s limit (dawdling); on the signal approach 'side', whose
+    # turns share their phases, the CTM times the signal, so the seconds stood at red are not
+    # in its speed, while braking and starting are (11.3 m/s; below 10 with the red time in)
     assert set(links) == {e for p in PATHS.values() for e in p}
     for link, values in links.items():
         assert 1.0 <= values["free_flow_speed"] <= 15.0, link
     for link in ("f_major", "f_minor", "f_side", "east", "north"):
         assert links[link]["free_flow_speed"] > 12.5, link
-    assert links["side"]["free_flow_speed"] < 10.0
+    assert 10.0 < links["side"]["free_flow_speed"] < 12.5
     assert data["calibration"]["seeds"] == list(SEEDS)
 
 

@@ -30,6 +30,7 @@ from transrl_sumo.ctm.gradient import (
 from transrl_sumo.ctm.loading import departures_per_step
 from transrl_sumo.demand import realise_demand
 from transrl_sumo.scenario import resolve_scenario
+from transrl_sumo.scenario.model import SignalTiming
 from transrl_sumo.scenario.synthetic import synthetic_scenario as hand_scenario
 
 # A diverge whose branch 'a' ends in a 600 veh/h bottleneck 'a2' that spills back through 'a'
@@ -56,6 +57,15 @@ def _case(name: str) -> tuple[CTMNetwork, np.ndarray, list[np.ndarray]]:
     if name == "turn-capacity":
         scenario = replace(hand_scenario(DIVERGE, DIVERGE_PATHS, [1500.0] * 3, clearance=1800),
                            movement_params={("up", "left"): 450.0})
+        return build_ctm(scenario), np.array([[125.0, 110.0, 90.0]]), [SPLITS[:3].copy()]
+    if name == "signal":  # the turn-capacity case with both turns through a signal, green
+        # 25 s of 60 s (steps partly green), and a second signal where the branches merge
+        base = replace(hand_scenario(DIVERGE, DIVERGE_PATHS, [1500.0] * 3, clearance=1800),
+                       movement_params={("up", "left"): 450.0})
+        green = SignalTiming(0.0, (25.0, 35.0), (1.0, 0.0))
+        signals = {("up", "left"): green, ("up", "right"): green,
+                   ("left", "d"): SignalTiming(12.0, (30.0, 20.0, 10.0), (0.0, 1.0, 0.5))}
+        scenario = replace(base, network=replace(base.network, signals=signals))
         return build_ctm(scenario), np.array([[125.0, 110.0, 90.0]]), [SPLITS[:3].copy()]
     if name == "merge-weight":  # the branches merge into one lane, 'right' weighing 2 there
         links = [*DIVERGE[:3], ("d", "c", "e", 500.0, 25.0, 1, 1800.0)]
@@ -100,8 +110,9 @@ def _shifted_vehicles(vehicles: np.ndarray, od: int, i: int, h: float) -> np.nda
     return out
 
 
-@pytest.mark.parametrize("name", ["free-flow", "turn-capacity", "merge-weight", "spillback",
-                                  "capacity-drop", "tiny-crash", "two-route", "corridor"])
+@pytest.mark.parametrize("name", ["free-flow", "turn-capacity", "merge-weight", "signal",
+                                  "spillback", "capacity-drop", "tiny-crash", "two-route",
+                                  "corridor"])
 def test_forward_equals_the_loading(name: str) -> None:
     network, vehicles, ratios = _case(name)
     expected = load(network, vehicles, ratios).ttt
@@ -134,8 +145,8 @@ def test_the_spillback_case_spills_back_over_the_diverge() -> None:
     np.testing.assert_allclose(flow_b[window], flow_a[window], rtol=1e-9)
 
 
-@pytest.mark.parametrize("name", ["free-flow", "turn-capacity", "merge-weight", "spillback",
-                                  "tiny-crash", "corridor"])
+@pytest.mark.parametrize("name", ["free-flow", "turn-capacity", "merge-weight", "signal",
+                                  "spillback", "tiny-crash", "corridor"])
 def test_gradient_equals_central_differences(name: str) -> None:
     network, vehicles, ratios = _case(name)
     gradient = ttt_gradient(network, vehicles, ratios)
@@ -281,7 +292,8 @@ def test_the_merge_weight_binds_in_its_case() -> None:
     assert load(plain, vehicles, ratios).ttt < result.ttt - 1000.0
 
 
-@pytest.mark.parametrize("name", ["turn-capacity", "merge-weight", "spillback", "tiny-crash"])
+@pytest.mark.parametrize("name", ["turn-capacity", "merge-weight", "signal", "spillback",
+                                  "tiny-crash"])
 def test_adjoint_equals_autograd_of_the_torch_reference(name: str) -> None:
     """The step-by-step torch re-implementation (``tests/ctm_torch_reference.py``) has the
     loading's TTT to 1e-9, and its autograd gradient equals the compiled adjoint to 1e-9.

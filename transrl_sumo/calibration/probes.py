@@ -307,17 +307,11 @@ def probe_scenario(network: RoadNetwork, simulation: SimulationSettings, directo
                     simulation=simulation)
 
 
-def junctions_act(simulation: SimulationSettings) -> bool:
-    """Whether SUMO applies right of way and signals at junctions: always in micro, in meso
-    only with ``meso_junction_control``."""
-    return not simulation.meso or simulation.meso_junction_control
-
-
 def signal_cycles(net_file: Path, simulation: SimulationSettings) -> dict[str, float]:
     """Edge id -> cycle (s) of the signal at its downstream end, for the signals that act
     in SUMO: all in micro, none in meso unless ``meso_junction_control`` (SUMO's meso
     ignores them otherwise)."""
-    if not junctions_act(simulation):
+    if not simulation.runs_signals:
         return {}
     import sumolib  # deferred: importing transrl_sumo must not require SUMO
 

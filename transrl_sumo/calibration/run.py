@@ -36,7 +36,6 @@ from transrl_sumo.calibration.probes import (
     MergeProbe,
     MovementProbe,
     colour,
-    junctions_act,
     light_routes,
     make_merge_probes,
     make_probes,
@@ -131,9 +130,9 @@ def plan_calibration(network: str | Path, config: CalibrationConfig,
     movements = path_movements(scenario)
     cycles = signal_cycles(scenario.network.net_file, scenario.simulation)
     probes = make_probes(scenario.network, movements, cycles, config.window,
-                         junctions_act(scenario.simulation))
+                         scenario.simulation.runs_signals)
     probes += make_merge_probes(scenario, movements, cycles, config.window,
-                                junctions_act(scenario.simulation))
+                                scenario.simulation.runs_signals)
     return CalibrationPlan(scenario=scenario, config=config, out=path, probes=probes,
                            groups=colour(probes), light=light_routes(scenario))
 

@@ -18,10 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from transrl_sumo.calibration.probes import MergeProbe, MovementProbe, probe_scenario
+from transrl_sumo.ctm.network import timed_signals
 from transrl_sumo.demand import departure_times
 from transrl_sumo.scenario.model import RoadNetwork, SimulationSettings
 from transrl_sumo.sumo.session import SumoSession
 
+#: m/s: a vehicle slower than this stands still (SUMO's threshold for its waiting time).
+STOPPED_SPEED_M_S = 0.1
 #: Where a probe's vehicles enter i: behind the last vehicle there (SUMO's ``departPos``).
 #: Inserted at the start of i instead, a lane takes at most ~1650 veh/h at 15-30 m/s (SUMO's
 #: insertion limit with ``departSpeed="max"``), less than a free lane carries (~2250 at
@@ -134,13 +137,22 @@ def run_light(network: RoadNetwork, simulation: SimulationSettings,
               seed: int) -> tuple[tuple[float, ...], ...]:
     """Light demand: ``flow`` veh/h on each route, departing evenly over ``[0, span)`` s;
     per route, the times (s) its vehicles spent on the measured link (from the second
-    they were first on it to the second they were first on the next one, or arrived).
+    they were first on it to the second they were first on the next one, or arrived), less
+    the seconds they stood still (below :data:`STOPPED_SPEED_M_S`) when the link ends at a
+    signal the CTM times (:func:`~transrl_sumo.ctm.network.timed_signals`): the CTM holds
+    vehicles at its red lights itself, so the red time must not also slow the link; the
+    braking and starting around a stop, which the CTM's signal does not have, stay in it
+    (counting only the vehicles that came on green, without stopping, was tried on RESCO
+    cologne8: TTT -10 to -11 % of SUMO's instead of -6 to -8 %).
     The run lasts until every vehicle has arrived (at most ``span`` + 3600 s)."""
     import libsumo
 
     duration = span + 3600
     paths = tuple(route for route, _ in routes)
     measured = [index for _, index in routes]
+    signals = timed_signals(network, simulation)
+    at_signal = [index + 1 < len(route) and (route[index], route[index + 1]) in signals
+                 for route, index in routes]
     with tempfile.TemporaryDirectory(prefix="transrl_calibration_") as tmp:
         scenario = probe_scenario(network, simulation, Path(tmp), "light", paths, duration)
         session = SumoSession(scenario)
@@ -154,26 +166,30 @@ def run_light(network: RoadNetwork, simulation: SimulationSettings,
                                  np.array([t for t, _, _ in batches], dtype=np.int64),
                                  [str(j) for _, _, j in batches])
             times: list[list[float]] = [[] for _ in paths]
-            watch: dict[str, tuple[int, int | None]] = {}  # vehicle -> (route, entry s)
+            # vehicle -> (route, entry s or None, seconds stood still on the link)
+            watch: dict[str, tuple[int, int | None, int]] = {}
             route_index = libsumo.vehicle.getRouteIndex
+            speed = libsumo.vehicle.getSpeed
             t = 0
             while t < duration:
                 session.advance(t + 1)
                 t += 1
                 for vehicle in libsumo.simulation.getDepartedIDList():
-                    watch[vehicle] = (_od_index(vehicle), None)
+                    watch[vehicle] = (_od_index(vehicle), None, 0)
                 for vehicle in libsumo.simulation.getArrivedIDList():
-                    k, entry = watch.pop(vehicle, (0, None))
+                    k, entry, stopped = watch.pop(vehicle, (0, None, 0))
                     if entry is not None:
-                        times[k].append(float(t - entry))
-                for vehicle, (k, entry) in list(watch.items()):
+                        times[k].append(float(t - entry - stopped))
+                for vehicle, (k, entry, stopped) in list(watch.items()):
                     index = route_index(vehicle)
                     if entry is None and index >= measured[k]:
                         entry = t
-                        watch[vehicle] = (k, entry)
+                        watch[vehicle] = (k, entry, stopped)
                     if entry is not None and index > measured[k]:
-                        times[k].append(float(t - entry))
+                        times[k].append(float(t - entry - stopped))
                         del watch[vehicle]
+                    elif entry is not None and at_signal[k] and speed(vehicle) < STOPPED_SPEED_M_S:
+                        watch[vehicle] = (k, entry, stopped + 1)
                 if session.ledger.arrived == session.ledger.scheduled:
                     break
         finally:

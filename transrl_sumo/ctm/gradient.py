@@ -71,7 +71,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from transrl_sumo.ctm.kernel import CTMArrays
+from transrl_sumo.ctm.kernel import CTMArrays, movement_capacity
 from transrl_sumo.ctm.loading import departures_per_step, only_paths_with_demand
 from transrl_sumo.ctm.network import CTMNetwork, check_network_memory, cutoff_steps, demand_steps
 from transrl_sumo.ctm.node_model import EPS, node_flows_block
@@ -396,8 +396,9 @@ def _node_inputs(arrays, k, n, total, sending, receiving, sending_buf, priority_
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _node_values(arrays, k, n_in, n_out, sending_buf, turning_buf, priority_buf, receiving_buf,
-                 flows_buf, demand_buf, supply_buf, active_buf, movement_buf, weight_buf):
+def _node_values(arrays, k, step, n_in, n_out, sending_buf, turning_buf, priority_buf,
+                 receiving_buf, flows_buf, demand_buf, supply_buf, active_buf, movement_buf,
+                 weight_buf):
     """The kernel's node flows (same calls, same arithmetic)."""
     mov = arrays.movements
     m0 = mov.ptr[k]
@@ -405,13 +406,15 @@ def _node_values(arrays, k, n_in, n_out, sending_buf, turning_buf, priority_buf,
     if n_in == 1 and n_out == 1:
         if capped:
             flows_buf[0, 0] = min(sending_buf[0], receiving_buf[0] / mov.weight[m0],
-                                  mov.capacity[m0])
+                                  movement_capacity(mov.capacity, mov.signal, mov.green, m0,
+                                                    step))
         else:
             flows_buf[0, 0] = min(sending_buf[0], receiving_buf[0])
     elif capped:
         for ii in range(n_in):
             for jj in range(n_out):
-                movement_buf[ii, jj] = mov.capacity[m0 + ii * n_out + jj]
+                movement_buf[ii, jj] = movement_capacity(mov.capacity, mov.signal, mov.green,
+                                                         m0 + ii * n_out + jj, step)
                 weight_buf[ii, jj] = mov.weight[m0 + ii * n_out + jj]
         node_flows_block(n_in, n_out, sending_buf, turning_buf, priority_buf, receiving_buf,
                          flows_buf, demand_buf, supply_buf, active_buf, movement_buf,
@@ -457,7 +460,7 @@ def _advance(arrays, n, step, departures, capacity, total, sending, receiving, s
         if not _node_inputs(arrays, k, n, total, sending, receiving, sending_buf, priority_buf,
                             turning_buf, receiving_buf, from_cell):
             continue
-        _node_values(arrays, k, n_in, n_out, sending_buf, turning_buf, priority_buf,
+        _node_values(arrays, k, step, n_in, n_out, sending_buf, turning_buf, priority_buf,
                      receiving_buf, flows_buf, demand_buf, supply_buf, active_buf, movement_buf,
                      weight_buf)
         for ii in range(n_in):
@@ -740,7 +743,8 @@ def _reverse_step(arrays, step, m, lam_next, arrival_adjoint, out_adjoint, lam, 
             if capped:
                 for ii in range(n_in):
                     for jj in range(n_out):
-                        movement_buf[ii, jj] = mov.capacity[m0 + ii * n_out + jj]
+                        movement_buf[ii, jj] = movement_capacity(
+                            mov.capacity, mov.signal, mov.green, m0 + ii * n_out + jj, step)
                         weight_buf[ii, jj] = mov.weight[m0 + ii * n_out + jj]
             _node_tangent(n_in, n_out, sending_buf, turning_buf, priority_buf,
                           receiving_buf, flows_buf, demand_buf, supply_buf, active_buf,

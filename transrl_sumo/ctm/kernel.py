@@ -83,13 +83,17 @@ class NodeArrays(NamedTuple):
 
 
 class MovementArrays(NamedTuple):
-    """Turn capacities and merge weights per node: node k's are ``capacity[ptr[k]:ptr[k + 1]]``
-    and ``weight[ptr[k]:ptr[k + 1]]``, empty if it has none, else its (n_in, n_out) movements
-    (in the order of ``NodeArrays``) row by row."""
+    """Turn capacities, merge weights and signal timing per node: node k's are
+    ``capacity[ptr[k]:ptr[k + 1]]`` (and the same range of ``weight`` and ``signal``), empty if
+    it has none, else its (n_in, n_out) movements (in the order of ``NodeArrays``) row by row.
+    A signalised movement's capacity in step t is ``capacity * green[signal, t]``
+    (:func:`movement_capacity`)."""
 
-    ptr: np.ndarray  # (K + 1,) int64 offsets into capacity and weight
+    ptr: np.ndarray  # (K + 1,) int64 offsets into capacity, weight and signal
     capacity: np.ndarray  # float64, veh per step; inf for a movement without a capacity
     weight: np.ndarray  # float64, supply of the outflow used per vehicle; 1 for none
+    signal: np.ndarray  # int64, row of ``green`` of a signalised movement; -1 for none
+    green: np.ndarray  # (rows, steps) float64, share of each step the movement may pass
 
 
 class PathArrays(NamedTuple):
@@ -158,6 +162,7 @@ def run_ctm(arrays, departures, n_steps, record_cells):
     node_out_ptr, node_out = nodes.out_ptr, nodes.out_cells
     node_movement_ptr, node_movement = arrays.movements.ptr, arrays.movements.capacity
     node_weight = arrays.movements.weight
+    node_signal, node_green = arrays.movements.signal, arrays.movements.green
     path_queue, queue_slot = arrays.paths.queue, arrays.paths.queue_slot
     slot_ptr, slot_path = arrays.slots.cell_ptr, arrays.slots.path
     slot_next, slot_turn = arrays.slots.next, arrays.slots.turn
@@ -294,14 +299,17 @@ def run_ctm(arrays, departures, n_steps, record_cells):
             if n_in == 1 and n_out == 1:
                 if capped:
                     flows_buf[0, 0] = min(sending_buf[0], receiving_buf[0] / node_weight[m0],
-                                          node_movement[m0])
+                                          movement_capacity(node_movement, node_signal,
+                                                            node_green, m0, step))
                 else:
                     flows_buf[0, 0] = min(sending_buf[0], receiving_buf[0])
             else:
                 if capped:
                     for ii in range(n_in):
                         for jj in range(n_out):
-                            movement_buf[ii, jj] = node_movement[m0 + ii * n_out + jj]
+                            movement_buf[ii, jj] = movement_capacity(
+                                node_movement, node_signal, node_green, m0 + ii * n_out + jj,
+                                step)
                             weight_buf[ii, jj] = node_weight[m0 + ii * n_out + jj]
                     node_flows_block(n_in, n_out, sending_buf, turning_buf, priority_buf,
                                      receiving_buf, flows_buf, demand_buf, supply_buf,
@@ -377,6 +385,17 @@ def run_ctm(arrays, departures, n_steps, record_cells):
     else:
         step = n_steps
     return entered, exited, arrived, step, occupancy
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def movement_capacity(capacity, signal, green, m, step):
+    """Capacity of movement entry ``m`` in ``step``, veh per step: a signalised movement's
+    saturation capacity times its share of green in the step (the schedule covers the
+    scenario's cut-off; a longer run keeps its last step's share), else the constant."""
+    row = signal[m]
+    if row < 0:
+        return capacity[m]
+    return capacity[m] * green[row, min(step, green.shape[1] - 1)]
 
 
 @njit(cache=True, error_model="numpy")

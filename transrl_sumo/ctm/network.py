@@ -73,7 +73,13 @@ from transrl_sumo.ctm.kernel import (
     SlotArrays,
 )
 from transrl_sumo.errors import ScenarioError
-from transrl_sumo.scenario.model import Scenario, Timing
+from transrl_sumo.scenario.model import (
+    RoadNetwork,
+    Scenario,
+    SignalTiming,
+    SimulationSettings,
+    Timing,
+)
 
 SINK = -1
 
@@ -259,7 +265,8 @@ def build_ctm(scenario: Scenario, config: CTMConfig | None = None) -> CTMNetwork
         paths=PathArrays(queue=path_queue, queue_slot=queue_slot),
         slots=slots,
         incidents=_incidents(scenario, config, link_index, fds, road),
-        movements=_movement_capacities(scenario, config, link_index, road, topology, file))
+        movements=_movement_capacities(scenario, config, link_index, fds, road, topology,
+                                       file))
     short_set = set(short)
     fft = [dt * max(1.0, fd.w / fd.v) if link in short_set
            else scenario.network.edges[link].length / fd.v
@@ -445,29 +452,54 @@ def _node_topology(scenario: Scenario, used: list[str], origins: list[str], road
 
 
 def _movement_capacities(scenario: Scenario, config: CTMConfig, link_index: dict[str, int],
-                         road: _RoadCells, topology: _Topology,
+                         fds: list[LinkFD], road: _RoadCells, topology: _Topology,
                          file: Path) -> MovementArrays:
-    """The turn capacities and merge weights (:class:`~transrl_sumo.ctm.kernel.MovementArrays`):
-    offsets (K + 1,) and, for each node with a movement of ``scenario.movement_params`` or
-    ``scenario.movement_weights`` between two used links, its (n_in, n_out) blocks row by row:
-    capacities ``C dt / 3600`` veh per step (C veh/h; times link i's capacity factor under a
-    mismatch), ``np.inf`` for the other movements; weights as given (not perturbed by a
-    mismatch, which scales capacities), 1 for the other movements.
+    """The turn capacities, merge weights and signal timing
+    (:class:`~transrl_sumo.ctm.kernel.MovementArrays`): offsets (K + 1,) and, for each node
+    with a movement of ``scenario.movement_params``, ``scenario.movement_weights`` or a timed
+    signal between two used links, its (n_in, n_out) blocks row by row: capacities ``C dt /
+    3600`` veh per step (C veh/h; times link i's capacity factor under a mismatch), ``np.inf``
+    for the other movements; weights as given (not perturbed by a mismatch, which scales
+    capacities), 1 for the other movements; the signal's row, -1 for the others.
+
+    Signals (:func:`timed_signals`): a movement through a fixed-time signal passes in step t
+    at ``C_sat g_t``, g_t its share of green in the step
+    (:meth:`~transrl_sumo.scenario.model.SignalTiming.green_between`), C_sat = its measured
+    capacity (the mean discharge over whole cycles) / its green share, so the mean over a cycle
+    is the measured value; without one, C_sat = link i's capacity (saturation flow).
 
     Raises:
         ScenarioError: if a movement's links do not meet at a node.
     """
     edges = scenario.network.edges
+    dt = config.dt
     factor = np.ones(len(link_index))
     if config.mismatch is not None:
         factor = mismatch_factors(len(link_index), *config.mismatch,
                                   seed=config.mismatch_seed)[:, 1]
-    # node -> its (capacity, weight) blocks, (n_in, n_out) each
-    blocks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    values = [(0, pair, capacity * config.dt / 3600.0 * factor[link_index[pair[0]]])
-              for pair, capacity in sorted(scenario.movement_params.items())
-              if pair[0] in link_index]
+    capacities = {pair: capacity * dt / 3600.0 * factor[link_index[pair[0]]]
+                  for pair, capacity in scenario.movement_params.items() if pair[0] in link_index}
+    signals = timed_signals(scenario.network, scenario.simulation)
+    steps = int(math.ceil(scenario.timing.cutoff / dt)) + 1
+    rows: list[np.ndarray] = []
+    schedules: dict[object, int] = {}  # a timing's row, shared by movements timed alike
+    signal_rows: dict[tuple[str, str], int] = {}
+    for pair, timing in sorted(signals.items()):
+        if pair[0] not in link_index or pair[1] not in link_index:
+            continue
+        share = timing.green_share
+        base = capacities.get(pair, fds[link_index[pair[0]]].capacity * dt)
+        capacities[pair] = base / share if share > 0 else 0.0
+        if timing not in schedules:
+            schedules[timing] = len(rows)
+            rows.append(np.array([timing.green_between(t * dt, (t + 1) * dt)
+                                  for t in range(steps)]))
+        signal_rows[pair] = schedules[timing]
+    # node -> its (capacity, weight, signal) blocks, (n_in, n_out) each
+    blocks: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    values = [(0, pair, value) for pair, value in sorted(capacities.items())]
     values += [(1, pair, weight) for pair, weight in sorted(scenario.movement_weights.items())]
+    values += [(2, pair, row) for pair, row in sorted(signal_rows.items())]
     for which, (a, b), value in values:
         if a not in link_index or b not in link_index:
             continue  # on no path: it carries nothing
@@ -476,14 +508,37 @@ def _movement_capacities(scenario: Scenario, config: CTMConfig, link_index: dict
                                 f"{b!r} starts")
         k = topology.index[edges[a].to_node]
         shape = (len(topology.incoming[k]), len(topology.outgoing[k]))
-        block = blocks.setdefault(k, (np.full(shape, np.inf), np.ones(shape)))[which]
+        block = blocks.setdefault(k, (np.full(shape, np.inf), np.ones(shape),
+                                      np.full(shape, -1, dtype=np.int64)))[which]
         block[topology.incoming[k].index(int(road.last[link_index[a]])),
               topology.outgoing[k].index(int(road.first[link_index[b]]))] = value
     ptr = np.cumsum([0] + [blocks[k][0].size if k in blocks else 0
                            for k in range(len(topology.incoming))]).astype(np.int64)
-    capacity, weight = ([blocks[k][which].ravel() for k in sorted(blocks)] for which in (0, 1))
-    return MovementArrays(ptr=ptr, capacity=np.concatenate(capacity) if capacity else np.zeros(0),
-                          weight=np.concatenate(weight) if weight else np.zeros(0))
+    capacity, weight, signal = ([blocks[k][which].ravel() for k in sorted(blocks)]
+                                for which in (0, 1, 2))
+    return MovementArrays(
+        ptr=ptr, capacity=np.concatenate(capacity) if capacity else np.zeros(0),
+        weight=np.concatenate(weight) if weight else np.zeros(0),
+        signal=np.concatenate(signal) if signal else np.zeros(0, dtype=np.int64),
+        green=np.array(rows) if rows else np.zeros((0, 1)))
+
+
+def timed_signals(network: RoadNetwork, simulation: SimulationSettings
+                  ) -> dict[tuple[str, str], SignalTiming]:
+    """The movements whose signal timing the CTM follows: those of ``network.signals`` when
+    SUMO runs the signals (``simulation.runs_signals``), and of those only the
+    movements whose incoming link sends every movement it has at that signal on the same
+    phases. Where one incoming link has turns on different phases (a protected left turn),
+    the FIFO node model would hold all of the link's vehicles whenever any of its turns has a
+    red (SUMO's turns use their own lanes): those keep their constant capacities (the measured
+    mean, if calibrated)."""
+    if not simulation.runs_signals:
+        return {}
+    signals = network.signals
+    phases: dict[str, set[tuple[float, ...]]] = {}
+    for (a, _), timing in signals.items():
+        phases.setdefault(a, set()).add(timing.green)
+    return {pair: timing for pair, timing in signals.items() if len(phases[pair[0]]) == 1}
 
 
 def _csr(groups: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:

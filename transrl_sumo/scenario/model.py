@@ -41,12 +41,72 @@ class Edge:
         return self.length / self.speed
 
 
+#: Signal states a vehicle may pass on (SUMO: green with and without priority, off blinking,
+#: right turn on red after a stop); red, yellow and red-yellow stop it.
+PASSING_STATES = frozenset("GgOos")
+
+
+@dataclass(frozen=True)
+class SignalTiming:
+    """When one movement (an edge-to-edge turn through a fixed-time signal) may pass.
+
+    SUMO's rule (measured against ``libsumo.trafficlight.getRedYellowGreenState``): during the
+    simulation second [t, t + 1) the program is at position ``(t - offset) mod cycle``;
+    phase k spans ``[sum(durations[:k]), sum(durations[:k + 1]))`` of the cycle.
+
+    Attributes:
+        offset: s, the program's ``offset``.
+        durations: s, each phase's duration (sum: the cycle).
+        green: per phase, the share of the movement's lane connections whose state lets
+            vehicles pass (:data:`PASSING_STATES`), 0..1.
+    """
+
+    offset: float
+    durations: tuple[float, ...]
+    green: tuple[float, ...]
+
+    @property
+    def cycle(self) -> float:
+        """s."""
+        return sum(self.durations)
+
+    @property
+    def green_share(self) -> float:
+        """Share of the cycle the movement may pass (its lanes averaged)."""
+        return sum(d * g for d, g in zip(self.durations, self.green, strict=True)) / self.cycle
+
+    def green_between(self, start: float, end: float) -> float:
+        """Share of ``[start, end)`` s (simulation time) the movement may pass."""
+        cycle = self.cycle
+        total, t = 0.0, start
+        while t < end - 1e-12:
+            position = (t - self.offset) % cycle
+            edge = 0.0
+            for duration, green in zip(self.durations, self.green, strict=True):
+                if position < edge + duration:
+                    step = min(edge + duration - position, end - t)
+                    total += green * step
+                    t += step
+                    break
+                edge += duration
+            else:  # rounding at the cycle's end
+                t += 1e-9
+        return total / (end - start)
+
+
 @dataclass(frozen=True)
 class RoadNetwork:
-    """The directed edge graph of a built ``.net.xml`` (internal edges excluded)."""
+    """The directed edge graph of a built ``.net.xml`` (internal edges excluded).
+
+    Attributes:
+        signals: per (from edge, to edge) movement through a fixed-time traffic light, its
+            timing (empty when the net has none; actuated programs are not timed here: their
+            phases depend on the traffic).
+    """
 
     net_file: Path
     edges: Mapping[str, Edge]
+    signals: Mapping[tuple[str, str], SignalTiming] = field(default_factory=dict)
 
     def path_length(self, path: tuple[str, ...]) -> float:
         """Total length of a path, m."""
@@ -218,6 +278,12 @@ class SimulationSettings:
     @property
     def meso(self) -> bool:
         return self.mode == "meso"
+
+    @property
+    def runs_signals(self) -> bool:
+        """Whether SUMO applies right of way and signals at junctions: always in micro, in meso
+        only with junction control."""
+        return not self.meso or self.meso_junction_control
 
 
 #: Guidance modes: path ratios applied at departure (``vehicle.add`` with the route) or en
