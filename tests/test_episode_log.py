@@ -39,3 +39,25 @@ def test_moved_models_keep_their_rows_and_changed_ones_do_not(tmp_path: Path) ->
     # another beta is another evaluation: nothing reused
     other = EvaluationConfig(policies=("ue",), episodes=2, beta=0.2)
     assert relocated_rows(TINY, other, moved, missing, logged) == {}
+
+
+def test_a_recalibration_keeps_the_rows_of_policies_without_the_ctm(tmp_path: Path) -> None:
+    """A calibration.toml added to the scenario: the rows of UE, SO in SUMO, fixed splits and
+    trained models stay valid (they use no CTM), those of pre-DSO, DSO and the CTM's UE are
+    simulated again; the UE reference's cache key stays too."""
+    from transrl_sumo.policies.ue_reference import ue_cache_key
+    from transrl_sumo.scenario import load_scenario
+
+    copy = tmp_path / "tiny"
+    shutil.copytree(TINY, copy)
+    model = _model(tmp_path / "study" / "a", b"model")
+    specs = ("ue", "so-sumo", "shortest", "constant:1,0", model, "pre-dso", "dso", "ue-ctm")
+    config = EvaluationConfig(policies=("ue",), episodes=1)
+    tasks = [(spec, 0, 1000) for spec in specs]
+    before = episode_keys(copy, config, tasks)
+    ue_before = ue_cache_key(load_scenario(copy), 0.1, 20)
+    (copy / "calibration.toml").write_text('[links.b1]\nfree_flow_speed = 10.0\n')
+    after = episode_keys(copy, config, tasks)
+    kept = [spec for spec, a, b in zip(specs, before, after, strict=True) if a == b]
+    assert kept == ["ue", "so-sumo", "shortest", "constant:1,0", model]
+    assert ue_cache_key(load_scenario(copy), 0.1, 20) == ue_before

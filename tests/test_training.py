@@ -421,12 +421,35 @@ def test_a_run_record_names_its_scenario_by_content_not_by_path(tmp_path: Path) 
     scenario_file = copy / "scenario.toml"
     scenario_file.write_text(scenario_file.read_text() + "\n# edited\n")
     edited = run_record(copy, load_scenario(copy), config, choice)
+    # SAC uses no CTM: it is compared by what SUMO simulates
     assert [line.split(":")[0] for line in record_differences(here, edited, BOOKKEEPING)] == [
-        "scenario_fingerprint"]
+        "truth_fingerprint"]
     old = {key: value for key, value in here.items() if key != "scenario_fingerprint"}
     assert record_differences(old, here, BOOKKEEPING) == []  # same path: still the same run
     assert [line.split(":")[0] for line in record_differences(old, there, BOOKKEEPING)] == [
         "network"]
+
+
+def test_a_recalibration_keeps_sac_and_ppo_runs_but_not_transrls(tmp_path: Path) -> None:
+    """A calibration.toml added beside scenario.toml changes the CTM only: a SAC or PPO run
+    (no CTM) stays the same run, a TransRL run (its teacher is solved on the CTM) does not; a
+    record from before the truth fingerprint compares the whole scenario, as it did."""
+    copy = tmp_path / "tiny"
+    shutil.copytree(TINY, copy)
+    (copy / "calibration.toml").write_text('[links.b1]\nfree_flow_speed = 10.0\n')
+    assert load_scenario(copy).link_params["b1"].free_flow_speed == 10.0
+    for algo, differs in (("sac", []), ("ppo", []), ("transrl", ["scenario_fingerprint"])):
+        config = TrainConfig(algo=algo, episodes=2, ue_check=False)
+        choice = AlgorithmChoice(algo=algo)
+        before = run_record(TINY, load_scenario(TINY), config, choice)
+        after = run_record(copy, load_scenario(copy), config, choice)
+        assert before["truth_fingerprint"] == after["truth_fingerprint"]
+        assert before["scenario_fingerprint"] != after["scenario_fingerprint"]
+        assert [line.split(":")[0] for line in
+                record_differences(before, after, BOOKKEEPING)] == differs, algo
+        older = {key: value for key, value in before.items() if key != "truth_fingerprint"}
+        assert [line.split(":")[0] for line in
+                record_differences(older, after, BOOKKEEPING)] == ["scenario_fingerprint"]
 
 
 # -- the simulated system: --incident, --sumo-mode, --guidance ---------------------------------

@@ -5,10 +5,13 @@ appended (flushed and fsync'd) as each (policy, episode) finishes. The key is a 
 everything the row depends on (:func:`episode_keys`): the content of the scenario's files, beta,
 incidents, the SUMO mode and guidance overrides (when given), the assignment settings (the SO
 solver only for the policies that use it), the policy specification (for a trained model also
-the SHA-256 of its model.zip and config.json), the episode index and its seed. A re-run of an
-evaluation reuses the rows whose keys it needs and simulates only the others; a torn last line
-(a crash while writing) is dropped. Lines of other evaluations into the same directory stay in
-the file, unused. Not in the key: the toolkit's own code (after changing it, delete the file).
+the SHA-256 of its model.zip and config.json), the episode index and its seed. The
+scenario's calibration file is left out of the keys of the policies that do not use the CTM
+(UE and SO in SUMO, fixed splits, DP, trained models), so re-calibrating keeps their rows.
+A re-run of an evaluation reuses the rows whose keys it needs and simulates only the others;
+a torn last line (a crash while writing) is dropped. Lines of other evaluations into the same
+directory stay in the file, unused. Not in the key: the toolkit's own code (after changing
+it, delete the file).
 
 A moved or copied study (its models now at another path) keeps its rows: a model's key also
 holds the path it had (its ``spec``), so a task whose key is missing takes a logged row of the
@@ -29,13 +32,17 @@ from typing import Any
 from transrl_sumo.assignment import so_solver_key
 from transrl_sumo.cache import cache_key, file_digest
 from transrl_sumo.io import atomic_write_text
-from transrl_sumo.policies import uses_so_solver
+from transrl_sumo.policies import uses_physics_model, uses_so_solver
+from transrl_sumo.scenario.calibration_file import CALIBRATION_FILE
 
 EPISODE_LOG = "episode_log.jsonl"
 
 
-def _scenario_digest(directory: Path) -> dict[str, str]:
-    return {p.name: file_digest(p) for p in sorted(Path(directory).iterdir()) if p.is_file()}
+def _scenario_digest(directory: Path, model_free: bool = False) -> dict[str, str]:
+    """Digest of every file of the scenario directory; ``model_free``: without the calibration
+    file, which only the CTM reads (a re-calibration keeps the rows of such policies)."""
+    return {p.name: file_digest(p) for p in sorted(Path(directory).iterdir())
+            if p.is_file() and not (model_free and p.name == CALIBRATION_FILE)}
 
 
 def _is_model(spec: str) -> bool:
@@ -53,10 +60,10 @@ def _policy_identity(spec: str, so_solver: str) -> dict[str, Any]:
             "config": file_digest(model.parent / "config.json")}
 
 
-def _common(scenario_dir: Path, config: Any) -> dict[str, Any]:
+def _common(scenario_dir: Path, config: Any, model_free: bool = False) -> dict[str, Any]:
     context = json.loads(json.dumps(config.context.key_settings(uses_so_solver=False),
                                     default=str))
-    common = {"scenario": _scenario_digest(scenario_dir), "beta": config.beta,
+    common = {"scenario": _scenario_digest(scenario_dir, model_free), "beta": config.beta,
               "incidents": list(config.incidents), "context": context}
     for name in ("sumo_mode", "guidance"):  # an override; none (the scenario's own) adds
         if getattr(config, name, None) is not None:  # nothing: earlier keys stay valid
@@ -72,14 +79,20 @@ def _key(common: dict[str, Any], identity: dict[str, Any], episode: int, seed: i
 def episode_keys(scenario_dir: Path, config: Any, tasks: Iterable[tuple[str, int, int]]
                  ) -> list[str]:
     """One key per (spec, episode, seed) task of an evaluation ``config`` (see module)."""
-    common = _common(scenario_dir, config)
+    commons = {free: _common(scenario_dir, config, free) for free in (False, True)}
     identities: dict[str, dict[str, Any]] = {}
     keys = []
     for spec, episode, seed in tasks:
         if spec not in identities:
             identities[spec] = _policy_identity(spec, config.context.so_solver)
-        keys.append(_key(common, identities[spec], episode, seed))
+        keys.append(_key(commons[_model_free(spec)], identities[spec], episode, seed))
     return keys
+
+
+def _model_free(spec: str) -> bool:
+    """Whether the rows of ``spec`` do not depend on the CTM's calibration (a trained model:
+    its files stand for its training)."""
+    return _is_model(spec) or not uses_physics_model(spec)
 
 
 def relocated_rows(scenario_dir: Path, config: Any, tasks: list[tuple[str, int, int]],
@@ -100,7 +113,7 @@ def relocated_rows(scenario_dir: Path, config: Any, tasks: list[tuple[str, int, 
             candidates.setdefault((int(row["episode"]), int(row["seed"])), []).append((key, row))
     if not candidates:
         return {}
-    common = _common(scenario_dir, config)
+    common = _common(scenario_dir, config, model_free=True)  # models only
     identities: dict[str, dict[str, Any]] = {}
     found: dict[int, dict] = {}
     for i in missing:

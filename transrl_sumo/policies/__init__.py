@@ -9,6 +9,7 @@ from transrl_sumo.policies.assignment_policies import (
     DSOPolicy,
     OpenLoopPolicy,
     solved_policy,
+    uses_physics_model,
     uses_so_solver,
 )
 from transrl_sumo.policies.base import RoutingPolicy
@@ -62,4 +63,4 @@ __all__ = ["POLICY_SPECS", "SOLVED_POLICIES", "AssignmentContext", "ConstantPoli
            "DSOPolicy",
            "UnknownPolicyError",
            "OpenLoopPolicy", "solved_policy", "RoutingPolicy", "constant_policy", "make_policy",
-           "shortest_path_policy", "uses_so_solver"]
+           "shortest_path_policy", "uses_physics_model", "uses_so_solver"]

@@ -72,6 +72,13 @@ class AssignmentContext:
         return so_solver_key(settings, "so_solver")
 
 
+def uses_physics_model(spec: str) -> bool:
+    """Whether policy ``spec`` is computed on the CTM (pre-DSO, DSO, the CTM's UE), so that
+    its results depend on the model's calibration; the others (UE and SO in SUMO, fixed
+    splits, DP, trained models: their model file stands for their training) do not."""
+    return spec == "dso" or (spec in SOLVED_POLICIES and SOLVED_POLICIES[spec][1] == "ctm")
+
+
 def uses_so_solver(spec: str) -> bool:
     """Whether policy ``spec`` depends on :attr:`AssignmentContext.so_solver` (the policies
     solved by SO on the CTM: pre-DSO and DSO)."""

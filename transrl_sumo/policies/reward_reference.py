@@ -36,8 +36,14 @@ import numpy as np
 from transrl_sumo.assignment import SOLVER_VERSION
 from transrl_sumo.cache import cache_key, read_json, write_json
 from transrl_sumo.demand import mean_rates, vehicle_counts
-from transrl_sumo.policies import AssignmentContext, RoutingPolicy, make_policy, uses_so_solver
-from transrl_sumo.scenario.fingerprint import scenario_fingerprint
+from transrl_sumo.policies import (
+    AssignmentContext,
+    RoutingPolicy,
+    make_policy,
+    uses_physics_model,
+    uses_so_solver,
+)
+from transrl_sumo.scenario.fingerprint import scenario_fingerprint, truth_fingerprint
 from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
 from transrl_sumo.sumo.reward import interval_ends, reward_scale
@@ -98,7 +104,9 @@ def reward_reference(scenario: Scenario, beta: float,
     seeds = reference_seeds()
     context = AssignmentContext()
     content = {
-        "scenario": scenario_fingerprint(scenario), "beta": beta, "policy": REFERENCE_POLICY,
+        "scenario": (scenario_fingerprint if uses_physics_model(REFERENCE_POLICY)
+                     else truth_fingerprint)(scenario),
+        "beta": beta, "policy": REFERENCE_POLICY,
         "context": context.key_settings(uses_so_solver(REFERENCE_POLICY)), "seeds": list(seeds),
         "solver": SOLVER_VERSION,
         "estimator": ESTIMATOR_VERSION}

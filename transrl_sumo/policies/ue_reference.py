@@ -18,7 +18,7 @@ from transrl_sumo.assignment import SOLVER_VERSION
 from transrl_sumo.cache import cache_key, read_json, update_json
 from transrl_sumo.policies import AssignmentContext, make_policy
 from transrl_sumo.policies.rollout import run_episode
-from transrl_sumo.scenario.fingerprint import scenario_fingerprint
+from transrl_sumo.scenario.fingerprint import truth_fingerprint
 from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
 
@@ -37,9 +37,10 @@ def ue_ttt_per_seed(scenario: Scenario, seeds: Iterable[int], beta: float,
 
 def ue_cache_key(scenario: Scenario, beta: float, sumo_iterations: int,
                  incidents: tuple[str, ...] = ()) -> str:
-    """Cache key of the UE TTT entry of a scenario, demand variation, UE solve and incidents
-    (none adds nothing: the keys without incidents stay what they were)."""
-    content = {"scenario": scenario_fingerprint(scenario), "beta": beta,
+    """Cache key of the UE TTT entry of a scenario (what SUMO simulates: UE uses no CTM, so a
+    re-calibration keeps it), demand variation, UE solve and incidents (none adds nothing: the
+    keys without incidents stay what they were)."""
+    content = {"scenario": truth_fingerprint(scenario), "beta": beta,
                "sumo_iterations": sumo_iterations, "solver": SOLVER_VERSION}
     if incidents:
         content["incidents"] = list(incidents)

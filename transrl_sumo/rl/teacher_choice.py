@@ -41,11 +41,12 @@ from transrl_sumo.policies import (
     SOLVED_POLICIES,
     AssignmentContext,
     RoutingPolicy,
+    uses_physics_model,
     uses_so_solver,
 )
 from transrl_sumo.policies.rollout import run_episode
 from transrl_sumo.policies.ue_reference import cached_ttt_per_seed
-from transrl_sumo.scenario.fingerprint import scenario_fingerprint
+from transrl_sumo.scenario.fingerprint import scenario_fingerprint, truth_fingerprint
 from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
 
@@ -150,7 +151,8 @@ def candidate_cache_key(scenario: Scenario, env_config: EnvConfig, name: str,
     """Cache key of one candidate's TTT per check seed (an entry of
     :func:`~transrl_sumo.policies.ue_reference.cached_ttt_per_seed`): everything they depend
     on (the reward does not)."""
-    payload = {"scenario": scenario_fingerprint(scenario), "beta": env_config.beta,
+    fingerprint = scenario_fingerprint if uses_physics_model(name) else truth_fingerprint
+    payload = {"scenario": fingerprint(scenario), "beta": env_config.beta,
                "incidents": list(env_config.incidents), "sumo": asdict(env_config.sumo),
                "candidate": name, "context": candidate_context(name, context),
                "solver": SOLVER_VERSION}

@@ -129,7 +129,7 @@ from transrl_sumo.rl.warm_start import (
     sumo_episode_counts,
     warm_start_setting,
 )
-from transrl_sumo.scenario.fingerprint import scenario_fingerprint
+from transrl_sumo.scenario.fingerprint import scenario_fingerprint, truth_fingerprint
 from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.scenario.registry import resolve_scenario, scenario_directory
 from transrl_sumo.settings import (
@@ -164,6 +164,11 @@ BOOKKEEPING = frozenset({"checkpoint_episodes", "max_restarts", "torch_threads"}
 CONFIG = "config.json"
 #: The record's key of the scenario's content hash.
 FINGERPRINT = "scenario_fingerprint"
+#: Key of the run record holding what SUMO simulates (``truth_fingerprint``): what a learner
+#: that uses no CTM (SAC, PPO) is compared by, so a re-calibration keeps its finished runs.
+TRUTH_FINGERPRINT = "truth_fingerprint"
+#: Learners whose training never reads the CTM.
+MODEL_FREE_ALGOS = ("sac", "ppo")
 FINISHED = "finished.json"
 #: Everything a run writes into its directory besides ``checkpoints/``.
 RUN_FILES = (CONFIG, "episodes.csv", TEACHER_REPORT, INITIAL_MODEL, "model.zip",
@@ -436,11 +441,12 @@ def checkpoint_due(saved: int, episodes: int, every: int) -> bool:
 def run_record(scenario_dir: Path, scenario: Scenario, config: TrainConfig,
                choice: AlgorithmChoice) -> dict:
     """What config.json holds, as it reads back from JSON: the scenario's directory, name and
-    content hash (``scenario_fingerprint``, :func:`~transrl_sumo.scenario.fingerprint.
-    scenario_fingerprint`), the configuration and the algorithm's settings."""
+    content hashes (``scenario_fingerprint`` and ``truth_fingerprint``, :mod:`~transrl_sumo.
+    scenario.fingerprint`), the configuration and the algorithm's settings."""
     return json.loads(json.dumps({
         "network": str(scenario_dir), "scenario": scenario.name,
-        FINGERPRINT: scenario_fingerprint(scenario), "label": config.label,
+        FINGERPRINT: scenario_fingerprint(scenario),
+        TRUTH_FINGERPRINT: truth_fingerprint(scenario), "label": config.label,
         "train": asdict(config), "algorithm": asdict(choice)}, default=str))
 
 
@@ -476,13 +482,20 @@ def record_differences(saved: dict, record: dict, allowed: frozenset[str]) -> li
     :data:`UNUSED_SECTIONS`; a key missing from either record reads as its
     :data:`RECORD_DEFAULTS` entry). The scenario is compared by its content hash
     (``scenario_fingerprint``), not by the directory it was read from; a record without one (older
-    runs) by its directory."""
+    runs) by its directory. A learner that uses no CTM (:data:`MODEL_FREE_ALGOS`) is compared by
+    what SUMO simulates (``truth_fingerprint``) when both records have it: a re-calibration of
+    the model keeps its runs."""
     old, new = {**RECORD_DEFAULTS, **_flatten(saved)}, {**RECORD_DEFAULTS, **_flatten(record)}
     skip = {f"train.{name}" for name in allowed} | {"label"}
     if FINGERPRINT in old and FINGERPRINT in new:  # the same scenario by content: a study
         skip.add("network")  # moved to another checkout or machine still resumes
     elif FINGERPRINT not in old:  # a record from before the fingerprint: by its path
         skip.add(FINGERPRINT)
+    if TRUTH_FINGERPRINT in old and TRUTH_FINGERPRINT in new:
+        if new.get("train.algo") in MODEL_FREE_ALGOS:
+            skip.add(FINGERPRINT)
+    else:  # a record from before the truth fingerprint: by the whole scenario
+        skip.add(TRUTH_FINGERPRINT)
     unused = UNUSED_SECTIONS.get(str(new.get("train.algo")), ())
     return [f"{key}: {old.get(key)!r} there, {new.get(key)!r} here"
             for key in sorted(set(old) | set(new))

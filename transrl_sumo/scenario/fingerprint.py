@@ -9,6 +9,11 @@ from transrl_sumo.scenario.build import find_sources
 from transrl_sumo.scenario.load import SCENARIO_FILE
 from transrl_sumo.scenario.model import GuidanceSettings, Scenario, SimulationSettings
 
+#: Parts of the fingerprint that only the physics model (the CTM) reads: the turn capacities,
+#: merge weights and calibration file. SUMO, the true system, simulates the same scenario
+#: whatever they are.
+MODEL_PARTS = ("movements", "movement_weights", "calibration")
+
 
 def scenario_fingerprint(scenario: Scenario) -> str:
     """Hash (hex, 32 chars) of the content of scenario.toml, the node/edge/connection files
@@ -18,6 +23,25 @@ def scenario_fingerprint(scenario: Scenario) -> str:
     Made with :func:`transrl_sumo.cache.cache_key`, for the keys of cached results that depend
     on the scenario (solutions, UE episodes). File names count too, contents by SHA-256.
     """
+    return cache_key("scenario", _content(scenario))
+
+
+def truth_fingerprint(scenario: Scenario) -> str:
+    """The fingerprint of what SUMO simulates: :func:`scenario_fingerprint` without the
+    model's parts (:data:`MODEL_PARTS`), for the keys of results that use no CTM (SAC and PPO
+    runs, UE episodes, the reward baseline): re-calibrating the model keeps them. (A
+    ``[links.*]`` value edited in scenario.toml still changes it: the file is hashed whole.)
+    Equal to :func:`scenario_fingerprint` for a scenario without model parts, so their keys
+    stay what they were."""
+    content = _content(scenario)
+    for part in MODEL_PARTS:
+        content.pop(part, None)
+    return cache_key("scenario", content)
+
+
+def _content(scenario: Scenario) -> dict:
+    """What the fingerprints hash: files by name and digest, then the settings and model
+    parts that differ from the defaults."""
     files = (scenario.directory / SCENARIO_FILE, *find_sources(scenario.directory).files())
     content: dict = {"files": [[p.name, file_digest(p)] for p in files]}
     if scenario.simulation != SimulationSettings():
@@ -43,5 +67,5 @@ def scenario_fingerprint(scenario: Scenario) -> str:
     if scenario.calibration_file is not None:
         # the calibration.toml merged into the model's parameters; none adds nothing (old keys)
         content["calibration"] = file_digest(scenario.calibration_file)
-    return cache_key("scenario", content)
+    return content
 
