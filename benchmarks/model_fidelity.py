@@ -20,8 +20,12 @@ Both models are judged on the same SUMO runs (only ``pre-dso`` differs between t
 corridor that leaves their hand-set ``[links.*]`` values). Targets (issue 10): TTT within 10 %,
 path travel times within 15 %. Prints one JSON object.
 
-    python benchmarks/model_fidelity.py [--networks two-route corridor anaheim] [--seeds 2]
-        [--dt 5] [--ue-iterations 20] [--ctm-iterations 100]
+    python benchmarks/model_fidelity.py [--networks two-route corridor anaheim DIR ...]
+        [--seeds 2] [--dt 5] [--ue-iterations 20] [--ctm-iterations 100]
+
+A network is a bundled name or a scenario directory, e.g. an import (README "Model fidelity":
+RESCO's cologne8 through ``import sumo --routes``, the Helsinki extract through ``import
+osm``), calibrated first with ``transrl-sumo calibrate DIR`` for the ``calibrated`` rows.
 """
 
 from __future__ import annotations
