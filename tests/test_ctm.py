@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 
@@ -177,6 +178,37 @@ def test_mismatch_is_seeded_and_within_range() -> None:
     ratio = np.array([m.capacity / p.capacity for m, p in zip(mismatched.link_fd, plain.link_fd,
                                                                  strict=True)])
     assert np.all((np.abs(ratio - 1) >= 0.1 - 1e-12) & (np.abs(ratio - 1) <= 0.2 + 1e-12))
+
+
+def test_a_slow_street_keeps_a_diagram_that_exists_also_under_a_mismatch() -> None:
+    """A 10 km/h living street (2.78 m/s limit, model speed 2.03 m/s) of the local road type:
+    its default capacity is Newell's v / (v tau + 1 / kj) = 766.7 veh/h/lane, not the type's
+    1550 (kc = 1550 / 2.03 = 212 veh/km would exceed kj = 133.3); a mismatch that slows and
+    widens it keeps its critical density at most the unperturbed one (it is above kj / 2),
+    so every draw still builds. The corridor's and two-route's links are never capped."""
+    from transrl_sumo.ctm.fundamental import newell_capacity
+    from transrl_sumo.ctm.network import link_fundamental_diagram
+
+    links = [("st", "a", "b", 300.0, 2.78, 1, 0.0), ("out", "b", "c", 300.0, 13.89, 1, 0.0)]
+    base = hand_scenario(links, [["st", "out"]], [300.0])
+    scenario = dataclasses.replace(base, link_params={})  # the road type's defaults
+    fd = link_fundamental_diagram(scenario, "st")
+    assert fd.capacity * 3600 == pytest.approx(newell_capacity(2.03, 133.3)) == pytest.approx(
+        766.7, abs=0.1)
+    assert fd.critical_density < fd.jam_density
+    for seed in range(10):
+        network = build_ctm(scenario, CTMConfig(mismatch=(0.1, 0.2), mismatch_seed=seed))
+        perturbed = network.link_fd[network.link_ids.index("st")]
+        assert perturbed.critical_density <= fd.critical_density + 1e-12
+        assert perturbed.critical_density < perturbed.jam_density
+    for name in ("two-route", "corridor"):  # capacity x its factor, exactly
+        plain = build_ctm(resolve_scenario(name))
+        for seed in range(3):
+            factors = mismatch_factors(len(plain.link_ids), 0.1, 0.2, seed=seed)[:, 1]
+            drawn = build_ctm(resolve_scenario(name), CTMConfig(mismatch=(0.1, 0.2),
+                                                                mismatch_seed=seed))
+            assert [d.capacity for d in drawn.link_fd] == [
+                p.capacity * f for p, f in zip(plain.link_fd, factors, strict=True)]
 
 
 def test_bad_inputs_give_clear_errors() -> None:

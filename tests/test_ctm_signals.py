@@ -53,8 +53,8 @@ def _sumo_states(net_file: Path, seconds: int) -> dict[tuple[str, str], list[flo
 
 @pytest.mark.parametrize("offset", [0, 17])
 def test_signal_timing_equals_sumos_second_by_second(offset: int, tmp_path: Path) -> None:
-    """sumo-rl's 2x2 grid (4 static programs, 48 turns), as shipped and with every offset set to 17 s:
-    each movement's timing gives, for every second of 400, SUMO's own state."""
+    """sumo-rl's 2x2 grid (4 static programs, 48 turns), as shipped and with every offset set
+    to 17 s: each movement's timing gives, for every second of 400, SUMO's own state."""
     net_file = tmp_path / "grid.net.xml"
     net_file.write_text(GRID.read_text().replace('offset="0"', f'offset="{offset}"'))
     signals = read_network(net_file).signals

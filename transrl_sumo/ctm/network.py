@@ -303,9 +303,22 @@ def _fundamental_diagrams(scenario: Scenario, used: list[str],
     if config.mismatch is None:
         return fds
     factors = mismatch_factors(len(used), *config.mismatch, seed=config.mismatch_seed)
-    return [LinkFD(v=fd.v * f[0], capacity=fd.capacity * f[1], jam_density=fd.jam_density,
-                   discharge=None if fd.discharge is None else fd.discharge * f[1])
-            for fd, f in zip(fds, factors, strict=True)]
+    return [_perturbed(fd, f[0], f[1]) for fd, f in zip(fds, factors, strict=True)]
+
+
+def _perturbed(fd: LinkFD, speed_factor: float, capacity_factor: float) -> LinkFD:
+    """``fd`` with its free-flow speed and capacity (and discharge) scaled, the critical density
+    of the result at most max(kc, kj / 2) of ``fd``: a slow link made slower and wider could
+    otherwise get a critical density above its jam density (a diagram that does not exist).
+    Binds only where the scaled kc passes kj / 2 (none of two-route's or the corridor's links
+    under +-0.1..0.2)."""
+    v = fd.v * speed_factor
+    capacity = fd.capacity * capacity_factor
+    highest = v * max(fd.critical_density, fd.jam_density / 2.0)
+    if capacity > highest:
+        capacity = highest
+    discharge = None if fd.discharge is None else min(fd.discharge * capacity_factor, capacity)
+    return LinkFD(v=v, capacity=capacity, jam_density=fd.jam_density, discharge=discharge)
 
 
 def _cells_per_link(scenario: Scenario, used: list[str], fds: list[LinkFD], dt: float,
