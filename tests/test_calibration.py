@@ -11,6 +11,7 @@ fixed window of whole signal cycles.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import subprocess
@@ -193,8 +194,13 @@ def test_calibration_is_loaded_and_explicit_values_win(calibrated, tmp_path: Pat
     plain = load_scenario(explicit)
     assert plain.calibration_file is None and plain.link_params["mid"].free_flow_speed is None
     assert scenario_fingerprint(plain) != with_file
-    bare = write_network(tmp_path / "bare")  # no calibration, no movements: the old recipe
-    assert scenario_fingerprint(load_scenario(bare)) == source_digest(bare / "scenario.toml")
+    bare = write_network(tmp_path / "bare")  # no calibration, no movements: the old recipe,
+    untimed = load_scenario(bare)  # but for its signal, which the CTM times (a model part)
+    assert untimed.network.signals
+    assert scenario_fingerprint(untimed) != source_digest(bare / "scenario.toml")
+    untimed = dataclasses.replace(untimed, network=dataclasses.replace(untimed.network,
+                                                                      signals={}))
+    assert scenario_fingerprint(untimed) == source_digest(bare / "scenario.toml")
 
 
 def test_read_only_scenario_calibration_lives_in_the_cache(calibrated, tmp_path: Path,

@@ -144,3 +144,21 @@ def test_meso_without_junction_control_keeps_constant_capacities() -> None:
     controlled = dataclasses.replace(scenario, simulation=SimulationSettings(
         mode="meso", meso_junction_control=True))
     assert build_ctm(controlled, CTMConfig(dt=5.0)).arrays.movements.green.shape[0] == 1
+
+
+def test_timed_signals_enter_the_model_fingerprint_only() -> None:
+    """A micro scenario with signals: the CTM times them, so results made on the model before
+    (which did not) must not be reused: the scenario fingerprint marks it; the truth
+    fingerprint (what SUMO simulates) and a meso scenario without junction control do not."""
+    from tests.conftest import TINY
+    from transrl_sumo.scenario import load_scenario
+    from transrl_sumo.scenario.fingerprint import scenario_fingerprint, truth_fingerprint
+
+    plain = load_scenario(TINY)  # no signal
+    scenario = dataclasses.replace(plain, network=dataclasses.replace(
+        plain.network, signals={("a", "b1"): TIMING}))
+    assert scenario_fingerprint(scenario) != scenario_fingerprint(plain)
+    assert truth_fingerprint(scenario) == truth_fingerprint(plain)
+    meso = SimulationSettings(mode="meso")
+    assert scenario_fingerprint(dataclasses.replace(scenario, simulation=meso)) == \
+        scenario_fingerprint(dataclasses.replace(plain, simulation=meso))

@@ -10,9 +10,9 @@ from transrl_sumo.scenario.load import SCENARIO_FILE
 from transrl_sumo.scenario.model import GuidanceSettings, Scenario, SimulationSettings
 
 #: Parts of the fingerprint that only the physics model (the CTM) reads: the turn capacities,
-#: merge weights and calibration file. SUMO, the true system, simulates the same scenario
-#: whatever they are.
-MODEL_PARTS = ("movements", "movement_weights", "calibration")
+#: merge weights, calibration file and whether the CTM times the scenario's signals. SUMO, the
+#: true system, simulates the same scenario whatever they are.
+MODEL_PARTS = ("movements", "movement_weights", "calibration", "timed_signals")
 
 
 def scenario_fingerprint(scenario: Scenario) -> str:
@@ -67,5 +67,9 @@ def _content(scenario: Scenario) -> dict:
     if scenario.calibration_file is not None:
         # the calibration.toml merged into the model's parameters; none adds nothing (old keys)
         content["calibration"] = file_digest(scenario.calibration_file)
+    if scenario.network.signals and scenario.simulation.runs_signals:
+        # the CTM holds vehicles at these signals' reds (since 2026-12-24): results of the
+        # model from before are another model's; a scenario without any keeps its keys
+        content["timed_signals"] = 1
     return content
 
