@@ -115,7 +115,7 @@ def test_tiny_demand_counts_routes_and_background_match_the_files(tiny: Path) ->
     assert "2 kept." in readme
 
 
-def test_begin_makes_a_later_sumo_time_the_scenarios_start(tmp_path: Path) -> None:
+def test_begin_makes_a_later_sumo_time_the_scenarios_start(tmp_path: Path, capsys) -> None:
     """Trips at 7205, 7210 and 7500 s (SUMO scenarios often start at e.g. 25200 s = 7:00):
     without --begin the scenario starts at 7200 s (the first departure rounded down to the
     300 s interval), so 2 + 1 vehicles fall in its two intervals, not in intervals 24 and 25 of
@@ -135,6 +135,14 @@ def test_begin_makes_a_later_sumo_time_the_scenarios_start(tmp_path: Path) -> No
     assert od.demand == pytest.approx([12.0])
     assert "Left out: 2.0 vehicles departing before the scenario's 0 s." in (
         out / "README.md").read_text()
+    # a --begin after every departure: one line naming the demand file, nothing written
+    capsys.readouterr()
+    assert _import(tmp_path / "none", TINY / "tiny.net.xml", "--routes", str(trips),
+                   "--begin", "9000") == 2
+    assert capsys.readouterr().err.strip().endswith(
+        f"{trips}: no vehicle of the demand files departs in [9000, 9300) s of SUMO time "
+        "(--begin, --horizon) on two different edges")
+    assert not (tmp_path / "none").exists()
 
 
 def test_tiny_round_trip_ttt_equals_sumo_statistics(tiny: Path, tmp_path: Path) -> None:

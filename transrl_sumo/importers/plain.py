@@ -174,6 +174,10 @@ def plan_plain(source: PlainSource, notes: tuple[str, ...], built: RoadNetwork,
                          config.k, config.max_overlap, source.options.max_ods,
                          source.options.max_background)
         main, background = found.main, found.background
+        if not main:
+            raise ScenarioError(source.options.routes[0], "no vehicle of the demand files "
+                                f"departs in [{begin}, {begin + horizon}) s of SUMO time "
+                                "(--begin, --horizon) on two different edges")
         demand_choice = _routes_choice(source.options, found, config, horizon, begin)
     else:
         horizon = config.horizon or max(interval,
