@@ -505,8 +505,8 @@ def _movement_capacities(scenario: Scenario, config: CTMConfig, link_index: dict
         capacities[pair] = base / share if share > 0 else 0.0
         if timing not in schedules:
             schedules[timing] = len(rows)
-            rows.append(np.array([timing.green_between(t * dt, (t + 1) * dt)
-                                  for t in range(steps)]))
+            starts = np.arange(steps) * dt
+            rows.append(timing.green_shares(starts, starts + dt))
         signal_rows[pair] = schedules[timing]
     # node -> its (capacity, weight, signal) blocks, (n_in, n_out) each
     blocks: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}

@@ -11,6 +11,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
+
 from transrl_sumo.errors import UsageError
 
 
@@ -77,21 +79,23 @@ class SignalTiming:
 
     def green_between(self, start: float, end: float) -> float:
         """Share of ``[start, end)`` s (simulation time) the movement may pass."""
-        cycle = self.cycle
-        total, t = 0.0, start
-        while t < end - 1e-12:
-            position = (t - self.offset) % cycle
-            edge = 0.0
-            for duration, green in zip(self.durations, self.green, strict=True):
-                if position < edge + duration:
-                    step = min(edge + duration - position, end - t)
-                    total += green * step
-                    t += step
-                    break
-                edge += duration
-            else:  # rounding at the cycle's end
-                t += 1e-9
-        return total / (end - start)
+        return float(self.green_shares(np.array([start]), np.array([end]))[0])
+
+    def green_shares(self, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """:meth:`green_between` of every window ``[starts[k], ends[k])`` at once: the
+        difference of the cumulative green time (piecewise linear within the cycle, a whole
+        cycle's green per cycle passed) over the window's length."""
+        edges = np.concatenate([[0.0], np.cumsum(self.durations)])
+        cumulative = np.concatenate([[0.0], np.cumsum(np.multiply(self.durations,
+                                                                   self.green))])
+
+        def green_until(t: np.ndarray) -> np.ndarray:  # green seconds in [offset, t)
+            since = t - self.offset
+            cycles = np.floor(since / self.cycle)
+            return cycles * cumulative[-1] + np.interp(since - cycles * self.cycle, edges,
+                                                       cumulative)
+
+        return (green_until(ends) - green_until(starts)) / (ends - starts)
 
 
 @dataclass(frozen=True)
