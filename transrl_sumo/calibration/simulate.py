@@ -143,7 +143,7 @@ def run_light(network: RoadNetwork, simulation: SimulationSettings,
     vehicles at its red lights itself, so the red time must not also slow the link; the
     braking and starting around a stop, which the CTM's signal does not have, stay in it
     (counting only the vehicles that came on green, without stopping, was tried on RESCO
-    cologne8: TTT -10 to -11 % of SUMO's instead of -6 to -8 %).
+    cologne8 with every signal timed: TTT -10 to -11 % of SUMO's instead of -6 to -8 %).
     The run lasts until every vehicle has arrived (at most ``span`` + 3600 s)."""
     import libsumo
 
