@@ -14,7 +14,10 @@ TINY = Path(__file__).parent / "data" / "tiny"
 def worker_pids() -> list[int]:
     """Pids of processes forked by this process's forkserver (the SUMO workers)."""
     def parent(pid: str) -> int:
-        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+        try:
+            return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError):  # the process ended between listing and reading
+            return -1
 
     pids = [p for p in os.listdir("/proc") if p.isdigit()]
     servers = {int(p) for p in pids if parent(p) == os.getpid()}
