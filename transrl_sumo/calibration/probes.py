@@ -307,23 +307,9 @@ def probe_scenario(network: RoadNetwork, simulation: SimulationSettings, directo
                     simulation=simulation)
 
 
-def signal_cycles(net_file: Path, simulation: SimulationSettings) -> dict[str, float]:
-    """Edge id -> cycle (s) of the signal at its downstream end, for the signals that act
+def signal_cycles(network: RoadNetwork, simulation: SimulationSettings) -> dict[str, float]:
+    """Edge id -> cycle (s) of the signal at its downstream end
+    (:attr:`~transrl_sumo.scenario.model.RoadNetwork.signal_cycles`), for the signals that act
     in SUMO: all in micro, none in meso unless ``meso_junction_control`` (SUMO's meso
     ignores them otherwise)."""
-    if not simulation.runs_signals:
-        return {}
-    import sumolib  # deferred: importing transrl_sumo must not require SUMO
-
-    net = sumolib.net.readNet(str(net_file), withPrograms=True)
-    cycles: dict[str, float] = {}
-    for tls in net.getTrafficLights():
-        programs = tls.getPrograms()
-        if not programs:
-            continue
-        program = programs[sorted(programs)[0]]
-        cycle = float(sum(phase.duration for phase in program.getPhases()))
-        for in_lane, _, _ in tls.getConnections():
-            edge = in_lane.getEdge().getID()
-            cycles[edge] = max(cycles.get(edge, 0.0), cycle)
-    return cycles
+    return dict(network.signal_cycles) if simulation.runs_signals else {}

@@ -128,7 +128,7 @@ def plan_calibration(network: str | Path, config: CalibrationConfig,
     if path is None:
         path = default_location(directory, find_sources(directory), scenario.simulation)
     movements = path_movements(scenario)
-    cycles = signal_cycles(scenario.network.net_file, scenario.simulation)
+    cycles = signal_cycles(scenario.network, scenario.simulation)
     probes = make_probes(scenario.network, movements, cycles, config.window,
                          scenario.simulation.runs_signals)
     probes += make_merge_probes(scenario, movements, cycles, config.window,

@@ -38,11 +38,16 @@ from transrl_sumo.scenario.calibration_file import CALIBRATION_FILE
 EPISODE_LOG = "episode_log.jsonl"
 
 
-def _scenario_digest(directory: Path, model_free: bool = False) -> dict[str, str]:
-    """Digest of every file of the scenario directory; ``model_free``: without the calibration
-    file, which only the CTM reads (a re-calibration keeps the rows of such policies)."""
-    return {p.name: file_digest(p) for p in sorted(Path(directory).iterdir())
-            if p.is_file() and not (model_free and p.name == CALIBRATION_FILE)}
+def _scenario_digest(directory: Path) -> dict[str, str]:
+    return {p.name: file_digest(p) for p in sorted(Path(directory).iterdir()) if p.is_file()}
+
+
+def _model_free_common(common: dict[str, Any]) -> dict[str, Any]:
+    """``common`` without the calibration file, which only the CTM reads (a re-calibration
+    keeps the rows of the policies that do not use it)."""
+    scenario = {name: digest for name, digest in common["scenario"].items()
+                if name != CALIBRATION_FILE}
+    return {**common, "scenario": scenario}
 
 
 def _is_model(spec: str) -> bool:
@@ -60,10 +65,10 @@ def _policy_identity(spec: str, so_solver: str) -> dict[str, Any]:
             "config": file_digest(model.parent / "config.json")}
 
 
-def _common(scenario_dir: Path, config: Any, model_free: bool = False) -> dict[str, Any]:
+def _common(scenario_dir: Path, config: Any) -> dict[str, Any]:
     context = json.loads(json.dumps(config.context.key_settings(uses_so_solver=False),
                                     default=str))
-    common = {"scenario": _scenario_digest(scenario_dir, model_free), "beta": config.beta,
+    common = {"scenario": _scenario_digest(scenario_dir), "beta": config.beta,
               "incidents": list(config.incidents), "context": context}
     for name in ("sumo_mode", "guidance"):  # an override; none (the scenario's own) adds
         if getattr(config, name, None) is not None:  # nothing: earlier keys stay valid
@@ -79,7 +84,8 @@ def _key(common: dict[str, Any], identity: dict[str, Any], episode: int, seed: i
 def episode_keys(scenario_dir: Path, config: Any, tasks: Iterable[tuple[str, int, int]]
                  ) -> list[str]:
     """One key per (spec, episode, seed) task of an evaluation ``config`` (see module)."""
-    commons = {free: _common(scenario_dir, config, free) for free in (False, True)}
+    common = _common(scenario_dir, config)
+    commons = {False: common, True: _model_free_common(common)}  # the files read once
     identities: dict[str, dict[str, Any]] = {}
     keys = []
     for spec, episode, seed in tasks:
@@ -113,7 +119,7 @@ def relocated_rows(scenario_dir: Path, config: Any, tasks: list[tuple[str, int, 
             candidates.setdefault((int(row["episode"]), int(row["seed"])), []).append((key, row))
     if not candidates:
         return {}
-    common = _common(scenario_dir, config, model_free=True)  # models only
+    common = _model_free_common(_common(scenario_dir, config))  # models only
     identities: dict[str, dict[str, Any]] = {}
     found: dict[int, dict] = {}
     for i in missing:

@@ -106,11 +106,14 @@ class RoadNetwork:
         signals: per (from edge, to edge) movement through a fixed-time traffic light, its
             timing (empty when the net has none; actuated programs are not timed here: their
             phases depend on the traffic).
+        signal_cycles: per edge ending at a traffic light (any program), the longest cycle of
+            the signals it enters, s.
     """
 
     net_file: Path
     edges: Mapping[str, Edge]
     signals: Mapping[tuple[str, str], SignalTiming] = field(default_factory=dict)
+    signal_cycles: Mapping[str, float] = field(default_factory=dict)
 
     def path_length(self, path: tuple[str, ...]) -> float:
         """Total length of a path, m."""

@@ -26,28 +26,40 @@ def read_network(net_file: Path) -> RoadNetwork:
             lanes=int(edge.getLaneNumber()),
             successors=successors,
         )
-    return RoadNetwork(net_file=Path(net_file), edges=edges, signals=signal_timings(net))
+    signals, cycles = signal_timings(net)
+    return RoadNetwork(net_file=Path(net_file), edges=edges, signals=signals,
+                       signal_cycles=cycles)
 
 
-def signal_timings(net) -> dict[tuple[str, str], SignalTiming]:
-    """Per movement through a signal with one ``static`` program (a sumolib net read with
-    programs), its timing: the movement's lane connections' link indices averaged per phase.
-    Movements through actuated or other traffic-dependent programs, or through a signal with
-    several programs, are left out (their phases are not known in advance)."""
+def signal_timings(net) -> tuple[dict[tuple[str, str], SignalTiming], dict[str, float]]:
+    """The signals of a sumolib net read with programs, in one pass:
+
+    - per movement through a signal with one ``static`` program, its timing: the movement's
+      lane connections' link indices averaged per phase (movements through actuated or other
+      traffic-dependent programs, or through a signal with several programs, are left out:
+      their phases are not known in advance);
+    - per edge ending at any signal, the longest cycle (s) of the signals it enters (the
+      program first by id), for the calibration's probe windows."""
     timings: dict[tuple[str, str], SignalTiming] = {}
+    cycles: dict[str, float] = {}
     for tls in net.getTrafficLights():
-        programs = list(tls.getPrograms().values())
-        if len(programs) != 1 or programs[0].getType() != "static":
+        programs = tls.getPrograms()
+        if not programs:
             continue
-        program = programs[0]
-        phases = program.getPhases()
+        first = programs[sorted(programs)[0]]
+        cycle = float(sum(phase.duration for phase in first.getPhases()))
         indices: dict[tuple[str, str], list[int]] = defaultdict(list)
         for in_lane, out_lane, link in tls.getConnections():
-            indices[(in_lane.getEdge().getID(), out_lane.getEdge().getID())].append(int(link))
+            edge = in_lane.getEdge().getID()
+            cycles[edge] = max(cycles.get(edge, 0.0), cycle)
+            indices[(edge, out_lane.getEdge().getID())].append(int(link))
+        if len(programs) != 1 or first.getType() != "static":
+            continue
+        phases = first.getPhases()
         for movement, links in sorted(indices.items()):
             timings[movement] = SignalTiming(
-                offset=float(program.getOffset()),
+                offset=float(first.getOffset()),
                 durations=tuple(float(p.duration) for p in phases),
                 green=tuple(sum(p.state[i] in PASSING_STATES for i in links) / len(links)
                             for p in phases))
-    return timings
+    return timings, cycles
