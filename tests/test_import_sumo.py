@@ -143,6 +143,10 @@ def test_begin_makes_a_later_sumo_time_the_scenarios_start(tmp_path: Path, capsy
         f"{trips}: no vehicle of the demand files departs in [9000, 9300) s of SUMO time "
         "(--begin, --horizon) on two different edges")
     assert not (tmp_path / "none").exists()
+    capsys.readouterr()  # --begin without --routes: one line
+    assert _import(tmp_path / "fringe", TINY / "tiny.net.xml", "--begin", "60") == 2
+    assert "--begin only applies with --routes" in capsys.readouterr().err
+    assert not (tmp_path / "fringe").exists()
 
 
 def test_tiny_round_trip_ttt_equals_sumo_statistics(tiny: Path, tmp_path: Path) -> None:

@@ -35,7 +35,7 @@ from transrl_sumo.importers.sumo_demand import Release
 from transrl_sumo.scenario.load import MAX_EPISODE_S
 from transrl_sumo.scenario.model import RoadNetwork
 from transrl_sumo.scenario.paths import routing_graph
-from transrl_sumo.settings import setting, validate
+from transrl_sumo.settings import SettingError, setting, validate
 from transrl_sumo.sumo_home import sumo_binary
 
 #: The plain files netconvert writes with ``--plain-output-prefix DIR/net``.
@@ -77,6 +77,9 @@ class PlainOptions:
 
     def __post_init__(self) -> None:
         validate(self)
+        if self.begin is not None and not self.routes:
+            raise SettingError(PlainOptions, "begin", "only applies with --routes (the fringe "
+                               "demand starts at 0 s)")
 
 
 @dataclass(frozen=True)
