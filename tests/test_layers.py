@@ -26,7 +26,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("calibration", "estimation"),
     ("assignment",),
     ("policies",),
-    ("rl",),
+    ("rl", "backends"),
     ("evaluation",),
     ("reproduce",),
     ("cli", "cli_options"),

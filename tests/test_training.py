@@ -22,7 +22,7 @@ import torch as th
 
 from tests.conftest import TINY, tiny_toml, worker_pids
 from transrl_sumo.cli import main
-from transrl_sumo.errors import TransRLError
+from transrl_sumo.errors import SimulationError, TransRLError
 from transrl_sumo.policies.reward_reference import reward_reference
 from transrl_sumo.policies.ue_reference import ue_ttt_per_seed
 from transrl_sumo.rl import checkpoint as checkpoint_module
@@ -205,24 +205,38 @@ def test_sigterm_writes_a_checkpoint_and_resume_is_exact(tmp_path: Path,
     _assert_same_run(tmp_path, sac_reference)
 
 
-def test_a_killed_sumo_worker_is_recovered_with_the_same_rows(
+def test_a_killed_sumo_worker_is_replaced_and_the_run_is_unchanged(
         tmp_path: Path, sac_reference: Path, caplog: pytest.LogCaptureFixture) -> None:
-    killed = []
+    """Killed between checkpoints (nothing to roll back to; mid-episode kills: the vector env
+    tests of tests/test_backends.py)."""
+    killed: list[int] = []
 
     def kill_once(done: int) -> None:
-        if done == 6 and not killed:  # the final checkpoint fails: recovered from the one at 4
+        if done == 3 and not killed:
             victim = worker_pids()[0]
             os.kill(victim, signal.SIGKILL)
             killed.append(victim)
 
-    with caplog.at_level(logging.WARNING, logger="transrl_sumo.rl.training"):
+    with caplog.at_level(logging.WARNING, logger="transrl_sumo"):
         episodes = train(str(TINY), _sac(), tmp_path, progress=kill_once)
     assert killed
     warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1 and "\n" not in warnings[0]
-    assert "restarted the workers from the checkpoint after 4 episodes" in warnings[0]
+    assert "replaced, its episode replayed" in warnings[0]
     assert list(episodes["seed"]) == list(range(6))
     _assert_same_run(tmp_path, sac_reference)
+
+
+def test_a_worker_killed_more_often_than_max_restarts_stops_the_run_in_one_line(
+        tmp_path: Path) -> None:
+    def kill_always(done: int) -> None:
+        os.kill(worker_pids()[0], signal.SIGKILL)
+
+    with pytest.raises(SimulationError, match="died 2 times") as failure:
+        train(str(TINY), _sac(max_restarts=1, checkpoint_episodes=2), tmp_path,
+              progress=kill_always)
+    assert "\n" not in str(failure.value)
+    assert _latest(tmp_path) == "episodes-000002"  # kept for --resume
 
 
 @pytest.mark.parametrize("part", ["replay_buffer.pkl", "latest"])

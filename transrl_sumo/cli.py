@@ -63,6 +63,19 @@ def _counter(total: int, label: str, unit: str):
     return update, close
 
 
+def _backend_options(parser: argparse.ArgumentParser) -> list[Option]:
+    from transrl_sumo.backends.config import Backend
+
+    return add_settings(parser, Backend, ["kind", "address"],
+                        flags={"kind": "--backend", "address": "--ray-address"})
+
+
+def _backend(args: argparse.Namespace):
+    from transrl_sumo.backends.config import Backend
+
+    return config(args, Backend)
+
+
 def options_networks(parser: argparse.ArgumentParser) -> list[Option]:
     return []
 
@@ -254,7 +267,7 @@ def options_train(parser: argparse.ArgumentParser) -> list[Option]:
                              "1000 and record the one with the lower mean TTT in "
                              "DIR/selection.json (warm-started runs only)")
     parser.add_argument("--out", required=True, metavar="DIR", help="directory of the run")
-    return options
+    return options + _backend_options(parser)
 
 
 def cmd_train(args: argparse.Namespace) -> None:
@@ -264,13 +277,14 @@ def cmd_train(args: argparse.Namespace) -> None:
     from transrl_sumo.rl.training import TrainConfig, train
 
     train_config = config(args, TrainConfig)  # train checks --out after loading the scenario
+    backend = _backend(args)
     validation = args.select_on_validation
     if validation is not None:  # refused before any training
         check_run_selection(train_config, validation, "--select-on-validation")
     update, close = _counter(train_config.episodes, f"train {train_config.label}", "ep")
     try:
         episodes = train(args.network, train_config, args.out, resume=args.resume,
-                         progress=update)
+                         progress=update, backend=backend)
     finally:
         close()
     summary = {"label": train_config.label, "episodes": len(episodes), "out": args.out,
@@ -299,7 +313,7 @@ def options_evaluate(parser: argparse.ArgumentParser) -> list[Option]:
                             ["mismatch", "mismatch_seed", "sumo_iterations", "so_solver"],
                             flags={"sumo_iterations": "--ue-iterations"})
     parser.add_argument("--out", required=True, metavar="DIR", help="directory of the results")
-    return options
+    return options + _backend_options(parser)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
@@ -310,10 +324,11 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
     context = config(args, AssignmentContext)
     eval_config = config(args, EvaluationConfig, context=context)
+    backend = _backend(args)
     out = check_inputs(args.network, eval_config, args.out, "--out")  # no folder if refused
     update, close = _counter(len(eval_config.policies) * eval_config.episodes, "evaluate", "ep")
     try:
-        evaluate(args.network, eval_config, out, progress=update)
+        evaluate(args.network, eval_config, out, progress=update, backend=backend)
     finally:
         close()
     print((Path(out) / "summary.md").read_text())
@@ -328,7 +343,7 @@ def options_reproduce(parser: argparse.ArgumentParser) -> list[Option]:
     options = add_settings(parser, EvaluationConfig, ["workers"])
     parser.add_argument("--out", default=None, metavar="DIR",
                         help="default: runs/reproduce-NETWORK-BUDGET")
-    return options
+    return options + _backend_options(parser)
 
 
 def cmd_reproduce(args: argparse.Namespace) -> None:
@@ -337,7 +352,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
 
     report = reproduce(args.network, args.budget, args.out, **given(args, EvaluationConfig),
                        log=lambda message: print(message, file=sys.stderr, flush=True),
-                       out_label="--out")
+                       out_label="--out", backend=_backend(args))
     print(report.read_text())
 
 

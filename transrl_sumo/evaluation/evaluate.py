@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from transrl_sumo.backends.config import LOCAL, Backend
 from transrl_sumo.demand import beta_setting
 from transrl_sumo.errors import SimulationError
 from transrl_sumo.evaluation.episode_log import (
@@ -174,40 +175,56 @@ def check_inputs(network: str | Path, config: EvaluationConfig, out_dir: Path | 
     return check_output_dir(out_dir, out_label)
 
 
+class EpisodeWorker:
+    """A worker's SUMO environment and the policies it was asked for (a worker process of the
+    local pool, or a Ray actor)."""
+
+    def __init__(self, network: str, config: EvaluationConfig) -> None:
+        import torch as th
+
+        th.set_num_threads(1)  # tiny policy networks; the worker's time is SUMO's
+        scenario = evaluation_scenario(network, config)
+        self.env = RoutingEnv(scenario, EnvConfig(beta=config.beta, incidents=config.incidents))
+        self.policies = {spec: policy_from_spec(spec, scenario, config.context)
+                         for spec in config.policies}
+
+    def run(self, task: tuple[str, int, int]) -> dict:
+        """One episode: ``task`` = (policy specification, episode index, demand seed)."""
+        spec, episode, seed = task
+        result = run_episode(self.env, self.policies[spec], seed, episode)
+        row = result.as_dict()
+        row["spec"] = spec
+        row["first_path_ratio"] = [float(r) for r in result.first_path_ratio]
+        return row
+
+
 @dataclass
-class _Worker:
-    """Per-process state of a worker: its environment and the policies built so far."""
+class _Process:
+    """The local pool's per-process worker (it holds the process's libsumo simulation)."""
 
-    env: RoutingEnv | None = None
-    policies: dict | None = None
+    worker: EpisodeWorker | None = None
 
 
-_WORKER = _Worker()  # one per worker process (holds its libsumo simulation)
+_PROCESS = _Process()  # one per worker process
 
 
 def _init_worker(network: str, config: EvaluationConfig) -> None:
-    import torch as th
-
-    th.set_num_threads(1)  # tiny policy networks; the worker's time is SUMO's
-    scenario = evaluation_scenario(network, config)
-    _WORKER.env = RoutingEnv(scenario, EnvConfig(beta=config.beta, incidents=config.incidents))
-    _WORKER.policies = {spec: policy_from_spec(spec, scenario, config.context)
-                        for spec in config.policies}
+    _PROCESS.worker = EpisodeWorker(network, config)
 
 
 def _run(task: tuple[str, int, int]) -> dict:
-    spec, episode, seed = task
-    assert _WORKER.env is not None and _WORKER.policies is not None
-    result = run_episode(_WORKER.env, _WORKER.policies[spec], seed, episode)
-    row = result.as_dict()
-    row["spec"] = spec
-    row["first_path_ratio"] = [float(r) for r in result.first_path_ratio]
-    return row
+    assert _PROCESS.worker is not None
+    return _PROCESS.worker.run(task)
 
 
 def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
-             progress: Callable[[int], None] | None = None) -> pd.DataFrame:
+             progress: Callable[[int], None] | None = None,
+             backend: Backend = LOCAL) -> pd.DataFrame:
     """Run the evaluation and write its tables and plots; returns the episodes table.
+
+    ``backend``: episodes run in ``config.workers`` local processes or Ray actors (one SUMO
+    each; on Ray a dead actor is replaced and only its episode runs again); the same table
+    either way.
 
     Every finished (policy, episode) row is appended to ``out_dir/episode_log.jsonl`` at once
     (fsync'd): a re-run of the same evaluation (e.g. after an interruption, also with the models
@@ -240,6 +257,10 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
     todo = [i for i in range(len(tasks)) if i not in rows]
     if progress is not None and rows:
         progress(len(rows))
+    if backend.uses_ray and todo:
+        _simulate_on_ray(backend, directory, config, tasks, keys, todo, rows, log_path,
+                         progress)
+        todo = []
     restarts = 0
     while todo:
         try:
@@ -277,6 +298,26 @@ def _simulate(directory: Path, config: EvaluationConfig, tasks: list[tuple[str, 
             rows[i] = row
             if progress is not None:
                 progress(len(rows))
+
+
+def _simulate_on_ray(backend: Backend, directory: Path, config: EvaluationConfig,
+                     tasks: list[tuple[str, int, int]], keys: list[str], todo: list[int],
+                     rows: dict[int, dict], log_path: Path,
+                     progress: Callable[[int], None] | None) -> None:
+    """:func:`_simulate` on ``config.workers`` Ray actors (rows logged as they finish)."""
+    from transrl_sumo.backends.ray_pool import run_on_actors
+
+    with EpisodeLogWriter(log_path) as episode_log:
+        def finished(position: int, row: dict) -> None:
+            i = todo[position]
+            episode_log.append(keys[i], row)
+            rows[i] = row
+            if progress is not None:
+                progress(len(rows))
+
+        run_on_actors(backend, EpisodeWorker, (str(directory), config),
+                      [tasks[i] for i in todo], config.workers, finished,
+                      max_restarts=MAX_POOL_RESTARTS)
 
 
 def _train_seed(spec: str) -> int | None:

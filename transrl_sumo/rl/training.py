@@ -60,9 +60,12 @@ at once, keeping the last checkpoint. Outside learning (teacher, UE comparison) 
 once. A run that fails before its first checkpoint removes what it wrote (config.json,
 episodes.csv, teacher, checkpoints, tensorboard), so no stray config.json stays behind.
 
-**Workers.** A SUMO worker that dies mid-run (the vector env raises EOFError / BrokenPipeError)
-is recovered from the last checkpoint (or from the start), up to ``max_restarts`` times, with one
-warning each time.
+**Workers.** A SUMO worker that dies mid-run (killed, out of memory, its Ray node lost) is
+replaced by the vector env, which replays the interrupted episode in the new worker (same seed,
+same actions: :mod:`transrl_sumo.backends.replay_vec_env`), so nothing is lost or repeated and
+the run's rows and model are those of an uninterrupted run; up to ``max_restarts`` times in a
+call, with one warning each time, then a one-line error (the last checkpoint stays for
+``--resume``). The workers are local subprocesses or, with ``backend`` Ray, Ray actors.
 
 **Fallbacks.** A deleted or damaged ``episodes.csv`` or ``finished.json`` in ``out_dir`` is
 rebuilt from the checkpoint on resume. A damaged checkpoint or config.json raises a one-line
@@ -95,8 +98,9 @@ from transrl_sumo.assignment import (
     so_solver_setting,
     sumo_iterations_setting,
 )
+from transrl_sumo.backends.config import LOCAL, Backend
 from transrl_sumo.demand import beta_setting
-from transrl_sumo.errors import SimulationError, UsageError
+from transrl_sumo.errors import UsageError
 from transrl_sumo.io import (
     atomic_path,
     atomic_write_text,
@@ -152,7 +156,6 @@ from transrl_sumo.sumo.env import (
 
 log = logging.getLogger(__name__)
 
-WORKER_FAILURES = (EOFError, BrokenPipeError, ConnectionResetError)
 
 #: TrainConfig fields a resume may change: the episode target (extend a run) and settings that
 #: do not change the trained model (the UE comparison is recomputed when its settings change).
@@ -616,8 +619,12 @@ def _remove_run_files(out_dir: Path, store: CheckpointStore) -> None:
 
 
 def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
-          resume: bool = False, progress: Callable[[int], None] | None = None) -> pd.DataFrame:
+          resume: bool = False, progress: Callable[[int], None] | None = None,
+          backend: Backend = LOCAL) -> pd.DataFrame:
     """Train (or resume) a run; returns the episodes table (see the module docstring).
+
+    ``backend``: where the SUMO workers run (local subprocesses or Ray actors); the same
+    seeds give the same run on both.
 
     ``resume=False`` starts over, removing an earlier run's files from ``out_dir``.
     ``resume=True`` continues from the last checkpoint (or starts fresh if there is none),
@@ -664,7 +671,8 @@ def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
                                                run_env_config(reward, config))
                                if needs_teacher(config) and checkpoint is None else None)
                     run = _Run(scenario, config, choice, out_dir, store, target,
-                               scenario.timing.intervals, progress, interrupts, reward=reward)
+                               scenario.timing.intervals, progress, interrupts, reward=reward,
+                               backend=backend)
                     checkpoint = run.learn(checkpoint, teacher)
                 return _finish(scenario, config, out_dir, checkpoint, record)
         except BaseException:
@@ -704,28 +712,16 @@ class _Run:
     progress: Callable[[int], None] | None
     interrupts: _Interrupts
     reward: RewardReference  # the run's Fbar and N, the same in every worker
+    backend: Backend = LOCAL
 
     def learn(self, checkpoint: Checkpoint | None, teacher: Any) -> Checkpoint:
         """Train up to the target from ``checkpoint`` (None: from the start); returns the final
-        checkpoint. Signals are deferred to the next boundary meanwhile."""
-        restarts = 0
+        checkpoint. Signals are deferred to the next boundary meanwhile; a SUMO worker that
+        dies is replaced by the vector env, which replays its episode (nothing is lost or
+        repeated), at most ``max_restarts`` times in the run."""
         self.interrupts.deferring = True
         try:
-            while True:
-                try:
-                    return self._attempt(checkpoint, teacher)
-                except WORKER_FAILURES as exc:
-                    restarts += 1
-                    if restarts > self.config.max_restarts:
-                        raise SimulationError(
-                            f"SUMO workers died {restarts} times (last: {type(exc).__name__}); "
-                            f"continue from the last checkpoint with --resume") from exc
-                    checkpoint = self.store.latest()
-                    where = (f"the checkpoint after {checkpoint.episodes} episodes"
-                             if checkpoint else "the start")
-                    log.warning("a SUMO worker died (%s): restarted the workers from %s "
-                                "(restart %d of at most %d)", type(exc).__name__, where,
-                                restarts, self.config.max_restarts)
+            return self._attempt(checkpoint, teacher)
         finally:
             self.interrupts.deferring = False
 
@@ -735,7 +731,8 @@ class _Run:
         vec = None
         try:
             vec = make_vec_env(self.scenario, config.n_envs, run_env_config(self.reward, config),
-                               seed=config.seed, first_round=first_round)
+                               seed=config.seed, first_round=first_round,
+                               backend=self.backend, max_restarts=config.max_restarts)
             if checkpoint is None:
                 model = make_model(self.choice, vec, self.steps_per_episode, config.seed,
                                    teacher.teacher if teacher else None,
@@ -857,12 +854,8 @@ def _finish(scenario: Scenario, config: TrainConfig, out_dir: Path, checkpoint: 
 
 
 def close_quietly(vec: Any) -> None:
-    """Close a vector env even if one of its workers is already dead."""
-    try:
-        vec.close()
-    except (*WORKER_FAILURES, OSError):
-        for process in getattr(vec, "processes", []):
-            process.kill()
+    """Close a vector env (its workers stop even if one is already dead)."""
+    vec.close()
 
 
 def add_ue_comparison(scenario: Scenario, episodes: pd.DataFrame,

@@ -5,27 +5,22 @@ Episode seeds follow a fixed schedule (:class:`SeedSchedule`): worker ``i`` of `
 lockstep training run are therefore episode-ordered seeds ``seed, seed + 1, ...``, whatever
 SB3 does to the workers' generators (``model.load`` re-seeds them) and however often the
 workers are restarted: a new vector env is simply built with ``first_round`` = the rounds
-already done.
+already done, and a replaced worker of a running one starts at its episode's round.
 """
 
 from __future__ import annotations
 
 import functools
-import multiprocessing
-import signal
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
+from transrl_sumo.backends.config import LOCAL, Backend
+from transrl_sumo.backends.process_workers import ProcessVecEnv
 from transrl_sumo.scenario.model import Scenario
 from transrl_sumo.sumo.env import EnvConfig, RoutingEnv
-
-#: Imported once by the forkserver, so a new worker starts in ~0.1 s instead of importing
-#: torch and SB3 again (measured on 2 cores: 6 s -> 0.6-1.1 s per 2-worker vec env).
-FORKSERVER_PRELOAD = ("transrl_sumo.sumo.env",
-                      "stable_baselines3.common.vec_env.subproc_vec_env")
 
 
 class SeedSchedule(gym.Wrapper):
@@ -52,19 +47,20 @@ class SeedSchedule(gym.Wrapper):
         return self.env.reset(seed=episode_seed, options=options)
 
 
-def _worker_env(scenario: Scenario | str, config: EnvConfig, seed: int, index: int,
-                n_envs: int, first_round: int, subprocess: bool) -> gym.Env:
-    """Build one worker's env (runs inside the worker process when ``subprocess``)."""
-    if subprocess:
-        # Ctrl-C reaches the whole process group: the parent decides when to stop (it writes a
-        # checkpoint first), so the SUMO workers must outlive the SIGINT.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+def _worker_env(scenario: Scenario | str, config: EnvConfig, seed: int, n_envs: int,
+                index: int, first_round: int) -> gym.Env:
+    """Worker ``index``'s env, its schedule starting at ``first_round`` (built in the worker:
+    a subprocess or a Ray actor, :mod:`transrl_sumo.backends`)."""
     return SeedSchedule(RoutingEnv(scenario, config), seed, index, n_envs, first_round)
 
 
 def make_vec_env(scenario: Scenario | Path | str, n_envs: int, config: EnvConfig, seed: int,
-                 first_round: int = 0) -> VecEnv:
-    """``n_envs`` workers (subprocesses with ``forkserver`` when n_envs > 1, ignoring SIGINT).
+                 first_round: int = 0, backend: Backend = LOCAL,
+                 max_restarts: int = 3) -> VecEnv:
+    """``n_envs`` workers, one SUMO each: local subprocesses (``forkserver``, ignoring SIGINT;
+    with one env, the env in this process) or Ray actors. A worker that dies is replaced and
+    its episode replayed, at most ``max_restarts`` times
+    (:class:`~transrl_sumo.backends.replay_vec_env.ReplayingVecEnv`).
 
     ``scenario``: a scenario as simulated (e.g. with a ``--sumo-mode`` override; it is pickled
     to the workers), or a scenario directory or bundled name (loaded in each worker).
@@ -72,12 +68,12 @@ def make_vec_env(scenario: Scenario | Path | str, n_envs: int, config: EnvConfig
     Worker ``i``'s episodes have seeds ``seed + j * n_envs + i`` for j = ``first_round``,
     ``first_round + 1``, ... (:class:`SeedSchedule`).
     """
-    subprocess = n_envs > 1
     source = scenario if isinstance(scenario, Scenario) else str(scenario)
-    factories = [functools.partial(_worker_env, source, config, seed, i, n_envs,
-                                   first_round, subprocess) for i in range(n_envs)]
-    if not subprocess:
-        return DummyVecEnv(factories)
-    # only effective before the forkserver's first start (it serves the whole process)
-    multiprocessing.get_context("forkserver").set_forkserver_preload(list(FORKSERVER_PRELOAD))
-    return SubprocVecEnv(factories, start_method="forkserver")
+    make_env = functools.partial(_worker_env, source, config, seed, n_envs)
+    if backend.uses_ray:
+        from transrl_sumo.backends.ray_workers import RayVecEnv
+
+        return RayVecEnv(backend, make_env, n_envs, first_round, max_restarts)
+    if n_envs == 1:
+        return DummyVecEnv([functools.partial(make_env, 0, first_round)])
+    return ProcessVecEnv(make_env, n_envs, first_round, max_restarts)

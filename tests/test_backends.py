@@ -1,0 +1,140 @@
+"""The engines of SUMO episodes: local subprocesses and Ray actors, on the real SUMO.
+
+Both backends must give the same episodes for the same seeds, and a worker killed in the middle
+of an episode (SIGKILL of its real process) must cost nothing but the replay of that episode:
+the learner sees exactly the observations, rewards and infos of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from tests.conftest import TINY
+from transrl_sumo.backends.config import Backend
+from transrl_sumo.cli import main
+from transrl_sumo.errors import UsageError
+from transrl_sumo.rl.training import TrainConfig, train
+from transrl_sumo.rl.vec_env import make_vec_env
+from transrl_sumo.settings import SettingError
+from transrl_sumo.sumo.env import EnvConfig
+
+ray = pytest.importorskip("ray")
+
+RAY = Backend(kind="ray")
+LOCAL = Backend()
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_ray():
+    """One local Ray instance of 2 CPUs for the whole file (started in ~3 s)."""
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             configure_logging=False)
+    yield
+    ray.shutdown()
+
+
+def _rollout(backend: Backend, steps: int, kill_at: int | None = None) -> list[tuple]:
+    """``steps`` lockstep steps of 2 workers with seeded random actions; worker 0's process
+    SIGKILLed just before step ``kill_at``. Everything the learner sees, per step (infos
+    without the wall-clock time)."""
+    vec = make_vec_env(str(TINY), 2, EnvConfig(), seed=5, backend=backend)
+    try:
+        rng = np.random.default_rng(0)
+        seen = [(vec.reset().copy(),)]
+        for step in range(steps):
+            if step == kill_at:
+                os.kill(vec.worker_pids()[0], signal.SIGKILL)
+            actions = rng.random((2, *vec.action_space.shape)).astype(np.float32)
+            observation, reward, done, infos = vec.step(actions)
+            kept = [{k: v for k, v in info.items() if k != "wall_seconds"} for info in infos]
+            seen.append((observation.copy(), reward.copy(), done.copy(), repr(kept)))
+        return seen
+    finally:
+        vec.close()
+
+
+def _assert_same(ours: list[tuple], theirs: list[tuple]) -> None:
+    assert len(ours) == len(theirs)
+    for mine, other in zip(ours, theirs, strict=True):
+        for a, b in zip(mine, other, strict=True):
+            if isinstance(a, np.ndarray):
+                np.testing.assert_array_equal(a, b)
+            else:
+                assert a == b
+
+
+@pytest.fixture(scope="module")
+def uninterrupted() -> list[tuple]:
+    """30 steps: the tiny scenario's episodes have 4 intervals, so 7 episodes per worker."""
+    return _rollout(LOCAL, 30)
+
+
+def test_ray_actors_see_the_same_episodes_as_subprocesses(uninterrupted: list[tuple]) -> None:
+    dones = [step[2] for step in uninterrupted[1:]]
+    assert sum(bool(d[0]) for d in dones) == 7  # several episodes, auto-reset included
+    _assert_same(_rollout(RAY, 30), uninterrupted)
+
+
+@pytest.mark.parametrize("backend", [LOCAL, RAY], ids=["local", "ray"])
+def test_a_worker_killed_mid_episode_is_replaced_and_its_episode_replayed(
+        backend: Backend, uninterrupted: list[tuple], caplog: pytest.LogCaptureFixture
+) -> None:
+    with caplog.at_level(logging.WARNING, logger="transrl_sumo"):
+        _assert_same(_rollout(backend, 30, kill_at=10), uninterrupted)  # episode 3, step 3
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert warnings == ["SUMO worker 0 died: replaced, its episode replayed (2 actions; "
+                        "restart 1 of at most 3)"]
+
+
+def test_an_env_that_cannot_be_built_raises_its_own_error_on_ray(tmp_path: Path) -> None:
+    with pytest.raises(UsageError, match="unknown network") as failure:
+        make_vec_env(str(tmp_path / "missing"), 2, EnvConfig(), seed=0, backend=RAY)
+    assert "\n" not in str(failure.value)
+
+
+def _sac(**kwargs) -> TrainConfig:
+    return TrainConfig(algo="sac", episodes=6, n_envs=2, ue_check=False,
+                       checkpoint_episodes=4, **kwargs)
+
+
+def test_training_on_ray_gives_the_episodes_of_the_local_backend(tmp_path: Path) -> None:
+    local = train(str(TINY), _sac(), tmp_path / "local")
+    on_ray = train(str(TINY), _sac(), tmp_path / "ray", backend=RAY)
+    assert list(on_ray["seed"]) == list(range(6))
+    pd.testing.assert_frame_equal(on_ray.drop(columns="wall_seconds"),
+                                  local.drop(columns="wall_seconds"), check_exact=True)
+    written = pd.read_csv(tmp_path / "ray" / "episodes.csv")
+    assert len(written) == 6
+
+
+def test_train_cli_takes_the_backend(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    code = main(["train", str(TINY), "--algo", "sac", "--episodes", "2", "--no-ue-check",
+                 "--backend", "ray", "--out", str(tmp_path / "run")])
+    assert code == 0
+    assert (tmp_path / "run" / "finished.json").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--ray-address", "auto"], "--ray-address needs the ray backend (--backend ray)"),
+    (["--backend", "ray", "--ray-address", "nowhere"], "--ray-address must be 'auto'"),
+    (["--backend", "spark"], "--backend: invalid choice: 'spark'"),
+])
+def test_backend_flags_are_checked_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                               argv: list[str], message: str) -> None:
+    code = main(["train", str(TINY), "--algo", "sac", "--episodes", "2",
+                 "--out", str(tmp_path / "run"), *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
+
+
+def test_an_address_without_the_ray_backend_is_refused() -> None:
+    with pytest.raises(SettingError, match="needs the ray backend"):
+        Backend(address="auto")

@@ -1,0 +1,1 @@
+"""Engines of SUMO episodes: local subprocesses or Ray (actors for envs, tasks for sweeps)."""
