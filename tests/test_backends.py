@@ -138,3 +138,96 @@ def test_backend_flags_are_checked_in_one_line(tmp_path: Path, capsys: pytest.Ca
 def test_an_address_without_the_ray_backend_is_refused() -> None:
     with pytest.raises(SettingError, match="needs the ray backend"):
         Backend(address="auto")
+
+
+def _sweep_budget(network: str):
+    from transrl_sumo import reproduce as study
+    from transrl_sumo.rl.teacher import TeacherConfig
+    from transrl_sumo.rl.warm_start import WarmStartConfig
+
+    return study.Budget(
+        "sweep", {network: 2}, {network: 2}, (study.DEFAULT_SIGMA,), {network: (0.1,)}, 10, 2,
+        TeacherConfig(rollouts=1, perturbed_rollouts=1, epochs=100),
+        WarmStartConfig(teacher_rollouts=1, bc_iterations=20, critic_steps=10), n_envs=2,
+        train_seeds=(0,), fallback_distance=None)
+
+
+WALL_CLOCK = ("wall_seconds", "wall_s_per_episode", "seconds")
+
+
+def _table(root: Path, name: str) -> pd.DataFrame:
+    """A study's table without wall-clock times, its model paths relative to the study."""
+    table = pd.read_csv(root / name)
+    table = table.drop(columns=[c for c in table.columns if c in WALL_CLOCK])
+    for column in [c for c in table.columns if pd.api.types.is_string_dtype(table[c])]:
+        table[column] = table[column].str.replace(str(root), "STUDY", regex=False)
+    return table
+
+
+def test_a_study_swept_on_ray_gives_the_tables_of_the_local_backend(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Three training runs (TransRL, SAC, PPO) as Ray tasks with their env actors, the
+    evaluation on Ray actors: every column of episodes.csv and summary.csv but wall-clock
+    times equal to the local study's; a re-run trains nothing."""
+    from transrl_sumo import reproduce as study
+
+    network = str(TINY)
+    monkeypatch.setitem(study.MISMATCH, network, None)
+    monkeypatch.setitem(study.BUDGETS, "sweep", _sweep_budget(network))
+    study.reproduce(network, "sweep", tmp_path / "local", workers=2)
+    seen: list[tuple[int, int]] = []
+    study.reproduce(network, "sweep", tmp_path / "ray", workers=2, backend=RAY,
+                    progress=lambda done, total: seen.append((done, total)))
+    for name in ("episodes.csv", "summary.csv", "summary_seeds.csv", "training.csv"):
+        pd.testing.assert_frame_equal(_table(tmp_path / "ray", name),
+                                      _table(tmp_path / "local", name), check_exact=True)
+    runs = sorted((tmp_path / "ray").glob("beta-0.1/*/seed-0/finished.json"))
+    assert len(runs) == 3
+    assert seen and seen[-1][1] == 2 + 2 + 4  # transrl, sac: 2 episodes; ppo: a rollout of 4
+    assert seen[-1][0] == seen[-1][1]
+    stamps = [path.stat().st_mtime_ns for path in runs]
+    study.reproduce(network, "sweep", tmp_path / "ray", workers=2, backend=RAY)
+    assert [path.stat().st_mtime_ns for path in runs] == stamps  # nothing trained again
+
+
+def _ray_processes(title: str) -> list[int]:
+    """Pids of this machine's Ray worker processes named ``ray::TITLE...``."""
+    found = []
+    for pid in (p for p in os.listdir("/proc") if p.isdigit()):
+        try:
+            command = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0]
+        except OSError:
+            continue
+        if command.startswith(f"ray::{title}".encode()):
+            found.append(int(pid))
+    return found
+
+
+def test_an_evaluation_on_ray_actors_survives_a_killed_actor(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """The same table as the local pool's; an actor SIGKILLed mid-evaluation is replaced and
+    only its episode runs again (one warning line)."""
+    from transrl_sumo.evaluation.evaluate import EvaluationConfig, evaluate
+
+    config = EvaluationConfig(policies=("shortest", "constant:0.3,0.7"), episodes=3, seed=3,
+                              workers=2)
+    local = evaluate(str(TINY), config, tmp_path / "local")
+    killed: list[int] = []
+
+    def kill_once(done: int) -> None:
+        if done == 1 and not killed:
+            victim = _ray_processes("PoolActor")[0]
+            os.kill(victim, signal.SIGKILL)
+            killed.append(victim)
+
+    with caplog.at_level(logging.WARNING, logger="transrl_sumo"):
+        on_ray = evaluate(str(TINY), config, tmp_path / "ray", progress=kill_once, backend=RAY)
+    assert killed
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert warnings == ["a Ray worker died: replaced, its episode runs again (restart 1 of 3)"]
+    pd.testing.assert_frame_equal(on_ray.drop(columns="wall_seconds"),
+                                  local.drop(columns="wall_seconds"), check_exact=True)
+    assert len((tmp_path / "ray" / "episode_log.jsonl").read_text().splitlines()) == 6
+    for name in ("summary.csv", "episodes.csv"):
+        pd.testing.assert_frame_equal(_table(tmp_path / "ray", name),
+                                      _table(tmp_path / "local", name), check_exact=True)

@@ -63,6 +63,22 @@ def _counter(total: int, label: str, unit: str):
     return update, close
 
 
+def _sweep_counter(label: str, unit: str):
+    """(update(done, total), close()): a :func:`_counter` made when the total is first known."""
+    bar: list = []
+
+    def update(done: int, total: int) -> None:
+        if not bar:
+            bar.append(_counter(total, label, unit))
+        bar[0][0](done)
+
+    def close() -> None:
+        if bar:
+            bar[0][1]()
+
+    return update, close
+
+
 def _backend_options(parser: argparse.ArgumentParser) -> list[Option]:
     from transrl_sumo.backends.config import Backend
 
@@ -296,7 +312,7 @@ def cmd_train(args: argparse.Namespace) -> None:
     summary["sumo_episodes"] = finished.get("sumo_episodes")  # warm-up, teacher rollouts too
     if validation is not None:
         summary["selection"] = select_run(args.network, train_config, args.out,
-                                          validation).brief()
+                                          validation, backend=backend).brief()
     print(json.dumps(summary))
 
 
@@ -350,9 +366,13 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     from transrl_sumo.evaluation.evaluate import EvaluationConfig
     from transrl_sumo.reproduce import reproduce
 
-    report = reproduce(args.network, args.budget, args.out, **given(args, EvaluationConfig),
-                       log=lambda message: print(message, file=sys.stderr, flush=True),
-                       out_label="--out", backend=_backend(args))
+    update, close = _sweep_counter("training sweep", "ep")
+    try:
+        report = reproduce(args.network, args.budget, args.out, **given(args, EvaluationConfig),
+                           log=lambda message: print(message, file=sys.stderr, flush=True),
+                           out_label="--out", backend=_backend(args), progress=update)
+    finally:
+        close()
     print(report.read_text())
 
 

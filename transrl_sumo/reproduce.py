@@ -76,6 +76,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from transrl_sumo.backends.config import LOCAL, Backend
+from transrl_sumo.backends.ray_workers import ENV_ACTOR_CPUS
 from transrl_sumo.errors import UsageError
 from transrl_sumo.evaluation.curves import METHOD as CURVE_METHOD
 from transrl_sumo.evaluation.curves import curve_table, run_trend_columns
@@ -111,7 +113,7 @@ from transrl_sumo.policies import AssignmentContext
 from transrl_sumo.policies.reward_reference import REFERENCE_EPISODES
 from transrl_sumo.policies.ue_reference import cached_ttt_per_seed, ue_cache_key
 from transrl_sumo.rl.teacher import TeacherConfig
-from transrl_sumo.rl.training import TrainConfig, run_status, train
+from transrl_sumo.rl.training import TrainConfig, run_status, target_episodes, train
 from transrl_sumo.rl.warm_start import (
     INITIAL_MODEL,
     WarmStartConfig,
@@ -528,7 +530,8 @@ def check_selection_seeds(budget: Budget, network: str) -> None:
 
 
 def selected_episodes(network: str, budget: Budget, beta: float, evaluation: StudyEvaluation,
-                      rows: pd.DataFrame, workers: int, with_draws: bool
+                      rows: pd.DataFrame, workers: int, with_draws: bool,
+                      backend: Backend = LOCAL
                       ) -> tuple[pd.DataFrame | None, list[tuple[StudyRun, Selection]]]:
     """Model selection for the :func:`selection_runs` of ``evaluation`` (whose episodes are
     ``rows``, as :func:`~transrl_sumo.evaluation.evaluate.evaluate` returned them): per run
@@ -550,7 +553,7 @@ def selected_episodes(network: str, budget: Budget, beta: float, evaluation: Stu
             network, run.model, replace(run, before_rl=True).model, run.directory,
             episodes=budget.validation_episodes[network], beta=beta, workers=workers,
             context=evaluation.context, training_seeds=training_seeds(run),
-            evaluation_seeds=range(first, first + count))
+            evaluation_seeds=range(first, first + count), backend=backend)
         outcomes.append((run, selection))
         kept_runs.append(replace(run, family=selected_family(run.family),
                                  before_rl=not selection.kept_trained))
@@ -558,7 +561,8 @@ def selected_episodes(network: str, budget: Budget, beta: float, evaluation: Stu
     if missing:
         config = EvaluationConfig(policies=missing, episodes=count, beta=beta, workers=workers,
                                   context=evaluation.context)
-        extra = evaluate(network, config, evaluation.directory.parent / SELECTED_EVALUATION)
+        extra = evaluate(network, config, evaluation.directory.parent / SELECTED_EVALUATION,
+                         backend=backend)
         rows = pd.concat([rows, extra], ignore_index=True)
     kept = rows[rows["spec"].isin([run.model for run in kept_runs])]
     return (tag_episodes(kept, replace(evaluation, runs=tuple(kept_runs)), beta, with_draws),
@@ -707,8 +711,14 @@ def estimated_hours(budget: Budget, network: str, seconds_per_episode: float,
 
 def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
               workers: int = EvaluationConfig.workers,
-              log: Callable[[str], None] | None = None, out_label: str = "out_dir") -> Path:
+              log: Callable[[str], None] | None = None, out_label: str = "out_dir",
+              backend: Backend = LOCAL,
+              progress: Callable[[int, int], None] | None = None) -> Path:
     """Run the study; returns the path of ``report.md``.
+
+    ``backend``: with Ray the training runs of the study are a sweep of Ray tasks
+    (:func:`train_on_ray`; ``progress(episodes done, episodes planned)`` over the sweep) and
+    the evaluations run on ``workers`` Ray actors; the tables are those of the local backend.
 
     Raises:
         UsageError: before any work (and before the output directory is created), for an
@@ -725,42 +735,69 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
     check_selection_seeds(budget, network)
     out = check_output_dir(out_dir or f"runs/reproduce-{network}-{budget_name}", out_label)
     say = log or (lambda message: None)
+    engine = _Engine(workers, backend, progress)
     if network not in INCIDENTS:
-        return _study(network, budget, out, workers, say, steps)
-    reports = {incident: _study(network, budget, out / f"incident-{incident}", workers, say,
+        return _study(network, budget, out, engine, say, steps)
+    reports = {incident: _study(network, budget, out / f"incident-{incident}", engine, say,
                                 steps, incident)
                for incident in INCIDENTS[network]}
     return incidents_report(network, budget, out, reports)
 
 
-def _study(network: str, budget: Budget, out: Path, workers: int, say: Callable[[str], None],
-           steps: int, incident: str | None = None) -> Path:
+@dataclass(frozen=True)
+class _Engine:
+    """Where the study's SUMO episodes run: ``workers`` processes or actors, the backend, and
+    the Ray sweep's progress callback."""
+
+    workers: int
+    backend: Backend = LOCAL
+    progress: Callable[[int, int], None] | None = None
+
+
+def _study(network: str, budget: Budget, out: Path, engine: _Engine,
+           say: Callable[[str], None], steps: int, incident: str | None = None) -> Path:
     """One study (every beta and draw) in ``out``, with ``incident`` in every SUMO episode;
     returns the path of its ``report.md``."""
     timings: dict[str, float] = {}
     all_episodes, curves, train_rows, all_runs, train_episodes = [], {}, [], [], []
     selections: list[tuple[float, StudyRun, Selection]] = []
     tag = network if incident is None else f"{network} incident {incident}"
-    for beta in budget.betas[network]:
-        beta_dir = out / f"beta-{beta:g}"
-        runs = plan_runs(budget, network, beta, beta_dir, incident)
-        all_runs += runs
+    workers, backend = engine.workers, engine.backend
+    planned = {beta: plan_runs(budget, network, beta, out / f"beta-{beta:g}", incident)
+               for beta in budget.betas[network]}
+    finished_before: dict[Path, bool] = {}
+    for beta, runs in planned.items():
         started = time.perf_counter()
         if workers > 1 and prefill_ue_checks(network, beta, runs, budget, workers,
-                                             beta_dir / "ue-check"):
+                                             out / f"beta-{beta:g}" / "ue-check", backend):
             timings[f"UE on the training seeds beta={beta:g}"] = time.perf_counter() - started
         for run in runs:
-            name = _run_name(run, beta)
             superseded, finished = run_status(run.directory, network, run.config)
             if superseded:  # made with other settings (e.g. a new default): train it again
                 kept = set_aside(run.directory)
-                say(f"[{tag}] {name}: made with other settings ({superseded[0]}"
-                    f"{'; ...' if len(superseded) > 1 else ''}), moved to {kept.name}")
+                say(f"[{tag}] {_run_name(run, beta)}: made with other settings "
+                    f"({superseded[0]}{'; ...' if len(superseded) > 1 else ''}), moved to "
+                    f"{kept.name}")
+            finished_before[run.directory] = finished
+    swept: dict[Path, float] = {}
+    if backend.uses_ray:
+        todo = [run for runs in planned.values() for run in runs
+                if not finished_before[run.directory]]
+        say(f"[{tag}] training {len(todo)} runs as Ray tasks")
+        swept = train_on_ray(network, todo, backend, engine.progress)
+    for beta, runs in planned.items():
+        beta_dir = out / f"beta-{beta:g}"
+        all_runs += runs
+        for run in runs:
+            name = _run_name(run, beta)
+            finished = finished_before[run.directory]
             say(f"[{tag}] training {name} ({run.config.episodes} episodes)"
-                + (": finished earlier, skipped" if finished else ""))
+                + (": finished earlier, skipped" if finished else
+                   ": trained on Ray" if run.directory in swept else ""))
             started = time.perf_counter()
-            episodes = train(network, run.config, run.directory, resume=True)
-            seconds = float("nan") if finished else time.perf_counter() - started
+            episodes = train(network, run.config, run.directory, resume=True, backend=backend)
+            seconds = (float("nan") if finished else
+                       swept.get(run.directory, time.perf_counter() - started))
             timings[f"train {name}"] = seconds
             curves.setdefault(_curve_name(run, beta), []).append(episodes)
             train_rows.append(training_row(run, beta, episodes, seconds, steps))
@@ -774,7 +811,7 @@ def _study(network: str, budget: Budget, out: Path, workers: int, say: Callable[
                                       workers=workers, context=evaluation.context,
                                       incidents=evaluation.incidents)
             started = time.perf_counter()
-            rows = evaluate(network, config, evaluation.directory)
+            rows = evaluate(network, config, evaluation.directory, backend=backend)
             timings[f"evaluate beta={beta:g}{where}"] = time.perf_counter() - started
             all_episodes.append(tag_episodes(rows, evaluation, beta,
                                              MISMATCH[network] is not None))
@@ -783,7 +820,8 @@ def _study(network: str, budget: Budget, out: Path, workers: int, say: Callable[
                     f"{budget.validation_episodes[network]} validation seeds")
                 started = time.perf_counter()
                 selected, outcomes = selected_episodes(network, budget, beta, evaluation, rows,
-                                                       workers, MISMATCH[network] is not None)
+                                                       workers, MISMATCH[network] is not None,
+                                                       backend)
                 timings[f"select beta={beta:g}{where}"] = time.perf_counter() - started
                 all_episodes.append(selected)
                 selections += [(beta, run, selection) for run, selection in outcomes]
@@ -799,6 +837,40 @@ def _study(network: str, budget: Budget, out: Path, workers: int, say: Callable[
     return _report(network, budget, out, episodes, curves, pd.DataFrame(train_rows), all_runs,
                    timings, training_curves(pd.concat(train_episodes, ignore_index=True)),
                    selections, incident)
+
+
+#: CPUs a training run's learner task declares on Ray. With its env actors
+#: (:data:`~transrl_sumo.backends.ray_workers.ENV_ACTOR_CPUS` each) in the run's placement
+#: group, a run of two workers takes one CPU of the sweep: a 2-core machine trains two at once.
+RUN_TASK_CPUS = 0.5
+
+
+def run_cpus(config: TrainConfig) -> float:
+    """CPUs of a training run on Ray: its learner task and its env actors."""
+    return RUN_TASK_CPUS + config.n_envs * ENV_ACTOR_CPUS
+
+
+def _train_task(network: str, config: TrainConfig, directory: Path, backend: Backend,
+                progress: Callable[[int], None]) -> float:
+    """A sweep task: train (or resume) one run; returns its wall time (s)."""
+    started = time.perf_counter()
+    train(network, config, directory, resume=True, progress=progress, backend=backend)
+    return time.perf_counter() - started
+
+
+def train_on_ray(network: str, runs: Sequence[StudyRun], backend: Backend,
+                 progress: Callable[[int, int], None] | None = None) -> dict[Path, float]:
+    """Train ``runs`` as Ray tasks at once (each resumes from its checkpoint, as the local
+    backend does), their SUMO workers as Ray actors; returns each run's wall time (s) by
+    directory. ``progress(done, planned)``: training episodes over the whole sweep."""
+    from transrl_sumo.backends.ray_pool import run_tasks
+
+    planned = sum(target_episodes(run.config) for run in runs)
+    report = None if progress is None else (lambda done: progress(done, planned))
+    seconds = run_tasks(backend, _train_task,
+                        [(network, run.config, run.directory, backend) for run in runs],
+                        RUN_TASK_CPUS, [run_cpus(run.config) for run in runs], report)
+    return {run.directory: s for run, s in zip(runs, seconds, strict=True)}
 
 
 def incidents_report(network: str, budget: Budget, out: Path, reports: Mapping[str, Path]
@@ -854,7 +926,7 @@ PREFILL_MIN_SEEDS = 10
 
 
 def prefill_ue_checks(network: str, beta: float, runs: list[StudyRun], budget: Budget,
-                      workers: int, directory: Path) -> bool:
+                      workers: int, directory: Path, backend: Backend = LOCAL) -> bool:
     """UE on every training demand seed of ``runs``, in ``workers`` parallel processes, into
     the cache the training runs' UE comparison reads (``ue_episodes``,
     :mod:`transrl_sumo.policies.ue_reference`; the same UE solve, so the same TTT): the
@@ -870,7 +942,8 @@ def prefill_ue_checks(network: str, beta: float, runs: list[StudyRun], budget: B
         for first, count in contiguous(sorted(missing)):
             config = EvaluationConfig(policies=("ue",), episodes=count, seed=first, beta=beta,
                                       workers=workers, context=context, incidents=incidents)
-            rows = evaluate(network, config, directory / f"seeds-{first}-{first + count - 1}")
+            rows = evaluate(network, config, directory / f"seeds-{first}-{first + count - 1}",
+                            backend=backend)
             ttt.update(zip(rows["seed"].astype(int), rows["ttt"].astype(float), strict=True))
         return ttt
 

@@ -120,10 +120,14 @@ def _with_progress(function: Callable[..., Any], key: int, counter: Any,
 
 
 def run_tasks(backend: Backend, function: Callable[..., Any], calls: Sequence[tuple],
-              cpus: float, progress: Callable[[int], None] | None = None) -> list[Any]:
-    """``function(*call, progress=...)`` for every call, each a Ray task of ``cpus`` CPUs;
-    returns the results in the order of ``calls``. ``progress(episodes)`` gets the sum of
-    the episodes the tasks have reported, about every :data:`POLL_S` seconds.
+              task_cpus: float, bundle_cpus: Sequence[float],
+              progress: Callable[[int], None] | None = None) -> list[Any]:
+    """``function(*call, progress=...)`` for every call, each a Ray task of ``task_cpus``
+    CPUs in a placement group of its own of ``bundle_cpus[i]`` CPUs (one node), which also
+    holds the actors the task starts (its SUMO workers): a task never waits for CPUs that
+    other tasks hold, and the sweep runs as many calls at once as their bundles fit the
+    cluster. Returns the results in the order of ``calls``. ``progress(episodes)`` gets the
+    sum of the episodes the tasks have reported, about every :data:`POLL_S` seconds.
 
     Raises:
         TransRLError: the first task's own one-line error (the other tasks are cancelled).
@@ -131,14 +135,24 @@ def run_tasks(backend: Backend, function: Callable[..., Any], calls: Sequence[tu
     if not calls:
         return []
     ray = connect(backend)
+    from ray.util.placement_group import placement_group, remove_placement_group
+    from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
+
     counter = ray.remote(num_cpus=0)(_Progress).remote()
     remote = ray.remote(max_calls=1, max_retries=TASK_RETRIES)(_with_progress)
-    references = [remote.options(num_cpus=cpus).remote(function, key, counter, *call)
-                  for key, call in enumerate(calls)]
+    groups = [placement_group([{"CPU": cpus}], strategy="STRICT_PACK") for cpus in bundle_cpus]
+    references = [
+        remote.options(num_cpus=task_cpus, scheduling_strategy=PlacementGroupSchedulingStrategy(
+            group, placement_group_capture_child_tasks=True)).remote(function, key, counter,
+                                                                     *call)
+        for key, (call, group) in enumerate(zip(calls, groups, strict=True))]
+    group_of = dict(zip(references, groups, strict=True))
     pending = list(references)
     try:
         while pending:
             ready, pending = ray.wait(pending, num_returns=len(pending), timeout=POLL_S)
+            for reference in ready:  # its CPUs go to the calls still waiting
+                remove_placement_group(group_of.pop(reference))
             ray.get(ready)  # a task's error at once
             if progress is not None:
                 progress(ray.get(counter.total.remote()))
@@ -148,4 +162,6 @@ def run_tasks(backend: Backend, function: Callable[..., Any], calls: Sequence[tu
     finally:
         for reference in pending:
             ray.cancel(reference, force=True)
+        for group in group_of.values():
+            remove_placement_group(group)
         ray.kill(counter, no_restart=True)

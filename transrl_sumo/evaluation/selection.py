@@ -37,6 +37,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from transrl_sumo.backends.config import LOCAL, Backend
 from transrl_sumo.cache import cache_key
 from transrl_sumo.errors import UsageError
 from transrl_sumo.evaluation.episode_log import episode_keys
@@ -189,7 +190,7 @@ def select_model(network: str | Path, trained: str, before_rl: str, directory: P
                  training_seeds: Iterable[int] = (),
                  evaluation_seeds: Iterable[int] = (),
                  incidents: tuple[str, ...] = (), sumo_mode: str | None = None,
-                 guidance: str | None = None) -> Selection:
+                 guidance: str | None = None, backend: Backend = LOCAL) -> Selection:
     """Choose between ``trained`` and ``before_rl`` (policy specifications: a
     ``PATH/model.zip`` or any policy of ``evaluate``) on ``episodes`` validation seeds.
 
@@ -197,7 +198,8 @@ def select_model(network: str | Path, trained: str, before_rl: str, directory: P
     (``directory/selection.json``; the rollouts in ``directory/validation/``). ``beta``:
     demand variation of the rollouts; ``context``: settings of assignment-based policies
     (default: ``AssignmentContext()``); ``incidents``, ``sumo_mode``, ``guidance``: the
-    simulated system, as in :class:`EvaluationConfig` (a run's own, for :func:`select_run`).
+    simulated system, as in :class:`EvaluationConfig` (a run's own, for :func:`select_run`);
+    ``backend``: where the rollouts run.
 
     Raises:
         UsageError: before any simulation, for two equal specifications, a number of
@@ -221,7 +223,7 @@ def select_model(network: str | Path, trained: str, before_rl: str, directory: P
     stored = read_selection(record, key)
     if stored is not None:
         return stored
-    rows = evaluate(network, config, directory / VALIDATION_DIR)
+    rows = evaluate(network, config, directory / VALIDATION_DIR, backend=backend)
     ttt = {spec: rows[rows["spec"] == spec].set_index("seed")["ttt"].astype(float)
            for spec in config.policies}
     selection = decide(trained, before_rl, tuple(seeds),
@@ -263,7 +265,7 @@ def check_run_selection(config: TrainConfig, episodes: int, where: str) -> None:
 
 
 def select_run(network: str | Path, config: TrainConfig, run_dir: Path | str, episodes: int,
-               workers: int = EvaluationConfig.workers) -> Selection:
+               workers: int = EvaluationConfig.workers, backend: Backend = LOCAL) -> Selection:
     """:func:`select_model` for a finished run in ``run_dir`` trained with ``config``: its
     ``model.zip`` against its ``initial_model.zip`` at the run's beta, on ``episodes``
     validation seeds (``train --select-on-validation``).
@@ -282,7 +284,7 @@ def select_run(network: str | Path, config: TrainConfig, run_dir: Path | str, ep
                         training_seeds=run_training_seeds(config),
                         evaluation_seeds=default_evaluation_seeds(),
                         incidents=config.incidents, sumo_mode=config.sumo_mode,
-                        guidance=config.guidance)
+                        guidance=config.guidance, backend=backend)
 
 
 __all__ = ["RULE", "SELECTION_FILE", "VALIDATION_DIR", "VALIDATION_SEED_END", "Selection",

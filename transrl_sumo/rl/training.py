@@ -432,6 +432,11 @@ def planned_episodes(config: TrainConfig, choice: AlgorithmChoice) -> int:
     return -(-config.episodes // unit) * unit
 
 
+def target_episodes(config: TrainConfig) -> int:
+    """The episodes a run of ``config`` trains: :func:`planned_episodes` of its learner."""
+    return planned_episodes(config, _choice(config))
+
+
 def checkpoint_due(saved: int, episodes: int, every: int) -> bool:
     """Whether the boundary after ``episodes`` episodes gets a checkpoint, the last one having
     been written after ``saved``: the first boundary at or after each multiple of ``every``."""
