@@ -305,6 +305,28 @@ def test_small_budget_meets_the_half_width_rule_and_the_wall_time_targets() -> N
     assert estimated_hours(small, "corridor", 5.4) <= 3.0
 
 
+def test_the_cluster_estimate_follows_the_workload_counted_by_hand() -> None:
+    """``paper`` on two-route at 1.25 s per episode: 40 runs of 300 episodes, 672 teacher
+    episodes in all, 25 s overhead each; 25 480 evaluation, UE-check and validation episodes
+    spread over the cores; 104 reference episodes in sequence. Anaheim's 12 runs stop
+    scaling at 6 nodes of 2 cores: then the longest run is the training stage."""
+    from transrl_sumo.reproduce import BUDGETS, cluster_hours, estimated_hours
+
+    paper = BUDGETS["paper"]
+    for nodes in (1, 2, 4, 8):
+        parts = cluster_hours(paper, "two-route", 1.25, nodes)
+        per_run = (40 * 300 + 672) / 40 * 1.25 + 25.0
+        assert parts["training"] == pytest.approx(per_run * 40 / (2 * nodes) / 3600)
+        assert parts["evaluation"] == pytest.approx(25_480 * 1.25 / (2 * nodes) / 3600)
+        assert parts["reference"] == pytest.approx(104 * 1.25 / 3600)
+        assert parts["total"] == pytest.approx(sum(v for k, v in parts.items() if k != "total"))
+    # one node of 2 cores: the local estimate (its slots are those of 2 workers), within 5 %
+    assert cluster_hours(paper, "two-route", 1.25, 1)["total"] == pytest.approx(
+        estimated_hours(paper, "two-route", 1.25), rel=0.05)
+    six, sixteen = (cluster_hours(paper, "anaheim", 20.0, n)["training"] for n in (6, 16))
+    assert six == sixteen  # 12 runs on 12 CPUs: each run alone
+
+
 def test_models_of_one_run_get_distinct_readable_names(tmp_path: Path) -> None:
     """Two seeds of a learner become ``label #seed``; a run's initial_model.zip beside its
     model.zip (same label, same seed) gets its file name, never the whole path."""

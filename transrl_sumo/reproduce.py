@@ -706,6 +706,34 @@ def estimated_hours(budget: Budget, network: str, seconds_per_episode: float,
         / 3600.0
 
 
+def cluster_hours(budget: Budget, network: str, seconds_per_episode: float, nodes: int,
+                  cpus_per_node: int = 2) -> dict[str, float]:
+    """Wall time (h) of a fresh study swept on Ray over ``nodes`` machines of
+    ``cpus_per_node`` cores, from :func:`sumo_workload` counted in episodes on one core
+    (workers = 1) and ``seconds_per_episode`` (one SUMO episode on one busy core).
+
+    The model: a training run holds one CPU of the sweep (:func:`run_cpus`: its two env
+    actors share it), so a run takes its episodes, teacher episodes and
+    :data:`RUN_OVERHEAD_S` back to back, and the runs share the C = nodes x cpus_per_node CPUs
+    (never faster than the longest run); the evaluations, UE checks and validations are spread
+    over the C CPUs; the reference solves (SUMO MSA iterations: sequential) stay serial.
+    Returns the three parts and their ``total``.
+    """
+    load = sumo_workload(budget, network, workers=1)
+    cpus = nodes * cpus_per_node
+    overhead = RUN_OVERHEAD_S.get(network, 20.0)
+    runs = load["runs"]
+    per_run = ((load["training"] * budget.n_envs + load["teacher"]) / runs * seconds_per_episode
+               + overhead)
+    training = max(per_run, per_run * runs / cpus)
+    spread = sum(load[k] for k in ("ue_check", "evaluation", "validation",
+                                   "selected_evaluation")) * seconds_per_episode / cpus
+    serial = load["reference"] * seconds_per_episode
+    parts = {"training": training / 3600, "evaluation": spread / 3600,
+             "reference": serial / 3600}
+    return {**parts, "total": sum(parts.values())}
+
+
 # -- the study -----------------------------------------------------------------------------------
 
 
