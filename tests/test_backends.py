@@ -100,8 +100,8 @@ def test_an_env_that_cannot_be_built_raises_its_own_error_on_ray(tmp_path: Path)
 
 
 def _sac(**kwargs) -> TrainConfig:
-    return TrainConfig(algo="sac", episodes=6, n_envs=2, ue_check=False,
-                       checkpoint_episodes=4, **kwargs)
+    return TrainConfig(**{"algo": "sac", "episodes": 6, "n_envs": 2, "ue_check": False,
+                          "checkpoint_episodes": 4, **kwargs})
 
 
 def test_training_on_ray_gives_the_episodes_of_the_local_backend(tmp_path: Path) -> None:
@@ -231,3 +231,25 @@ def test_an_evaluation_on_ray_actors_survives_a_killed_actor(
     for name in ("summary.csv", "episodes.csv"):
         pd.testing.assert_frame_equal(_table(tmp_path / "ray", name),
                                       _table(tmp_path / "local", name), check_exact=True)
+
+
+def test_a_sweep_task_killed_mid_run_runs_again_from_its_checkpoint(tmp_path: Path) -> None:
+    """SIGKILL of a training task's process (as if its node died): Ray runs the task again,
+    it resumes from its last checkpoint, and the run equals an uninterrupted one."""
+    from transrl_sumo.reproduce import StudyRun, train_on_ray
+
+    config = _sac(episodes=16, checkpoint_episodes=2)
+    reference = train(str(TINY), config, tmp_path / "reference")
+    killed: list[int] = []
+
+    def kill_once(done: int, total: int) -> None:
+        if done >= 4 and not killed and (tasks := _ray_processes("_sweep_task")):
+            os.kill(tasks[0], signal.SIGKILL)
+            killed.append(tasks[0])
+
+    train_on_ray(str(TINY), [StudyRun("sac", config, tmp_path / "ray", None)], RAY, kill_once)
+    assert killed
+    episodes = pd.read_csv(tmp_path / "ray" / "episodes.csv")
+    assert list(episodes["seed"]) == list(range(16))
+    pd.testing.assert_frame_equal(episodes.drop(columns="wall_seconds"),
+                                  reference.drop(columns="wall_seconds"), check_exact=True)

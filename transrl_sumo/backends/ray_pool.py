@@ -113,7 +113,7 @@ class _Progress:
         return sum(self.done.values())
 
 
-def _with_progress(function: Callable[..., Any], key: int, counter: Any,
+def _sweep_task(function: Callable[..., Any], key: int, counter: Any,
                    *args: Any) -> Any:
     """Run ``function(*args, progress=...)`` reporting its episodes to ``counter``."""
     return function(*args, progress=lambda done: counter.report.remote(key, done))
@@ -139,7 +139,7 @@ def run_tasks(backend: Backend, function: Callable[..., Any], calls: Sequence[tu
     from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
 
     counter = ray.remote(num_cpus=0)(_Progress).remote()
-    remote = ray.remote(max_calls=1, max_retries=TASK_RETRIES)(_with_progress)
+    remote = ray.remote(max_calls=1, max_retries=TASK_RETRIES)(_sweep_task)
     groups = [placement_group([{"CPU": cpus}], strategy="STRICT_PACK") for cpus in bundle_cpus]
     references = [
         remote.options(num_cpus=task_cpus, scheduling_strategy=PlacementGroupSchedulingStrategy(
