@@ -34,7 +34,8 @@ def test_dockerfile_copies_existing_paths_and_runs_the_console_script() -> None:
         for path in source.split():
             assert (ROOT / path).exists(), path
     torch_at = text.index("torch==2.13.0")
-    assert torch_at < text.index("pip install .")  # CPU torch before the package
+    assert torch_at < text.index('pip install ".[ray]"')  # CPU torch before the package
+    assert "--entrypoint ray" in text  # documented: the image as a Ray head or worker
     script = next(iter(_pyproject()["project"]["scripts"]))
     assert f'ENTRYPOINT ["{script}"]' in text
     # the libraries libsumo links against that the wheels do not bundle
