@@ -7,6 +7,7 @@ the learner sees exactly the observations, rewards and infos of an uninterrupted
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import signal
@@ -234,22 +235,33 @@ def test_an_evaluation_on_ray_actors_survives_a_killed_actor(
 
 
 def test_a_sweep_task_killed_mid_run_runs_again_from_its_checkpoint(tmp_path: Path) -> None:
-    """SIGKILL of a training task's process (as if its node died): Ray runs the task again,
-    it resumes from its last checkpoint, and the run equals an uninterrupted one."""
-    from transrl_sumo.reproduce import StudyRun, train_on_ray
+    """A training task whose process dies mid-run (SIGKILL of itself after 6 episodes, as if
+    its node died; its first attempt only): Ray runs the task again, it resumes from the
+    checkpoint after 6 episodes, and the run equals an uninterrupted one."""
+    from transrl_sumo.backends.ray_pool import run_tasks
+    from transrl_sumo.reproduce import RUN_TASK_CPUS, run_cpus
 
-    config = _sac(episodes=16, checkpoint_episodes=2)
+    config = _sac(episodes=12, checkpoint_episodes=2)
     reference = train(str(TINY), config, tmp_path / "reference")
-    killed: list[int] = []
+    marker = tmp_path / "killed-once"
 
-    def kill_once(done: int, total: int) -> None:
-        if done >= 4 and not killed and (tasks := _ray_processes("_sweep_task")):
-            os.kill(tasks[0], signal.SIGKILL)
-            killed.append(tasks[0])
+    def train_and_die_once(network: str, config: TrainConfig, directory: Path,
+                           progress) -> int:
+        def report(done: int) -> None:
+            progress(done)
+            if done == 6 and not marker.exists():
+                marker.write_text(str(os.getpid()))
+                os.kill(os.getpid(), signal.SIGKILL)
 
-    train_on_ray(str(TINY), [StudyRun("sac", config, tmp_path / "ray", None)], RAY, kill_once)
-    assert killed
+        return len(train(network, config, directory, resume=True, progress=report,
+                         backend=RAY))
+
+    [rows] = run_tasks(RAY, train_and_die_once, [(str(TINY), config, tmp_path / "ray")],
+                       RUN_TASK_CPUS, [run_cpus(config)])
+    assert marker.exists() and rows == 12
+    checkpoints = json.loads((tmp_path / "ray" / "finished.json").read_text())
+    assert checkpoints["episodes"] == 12
     episodes = pd.read_csv(tmp_path / "ray" / "episodes.csv")
-    assert list(episodes["seed"]) == list(range(16))
+    assert list(episodes["seed"]) == list(range(12))
     pd.testing.assert_frame_equal(episodes.drop(columns="wall_seconds"),
                                   reference.drop(columns="wall_seconds"), check_exact=True)
