@@ -136,6 +136,24 @@ def test_backend_flags_are_checked_in_one_line(tmp_path: Path, capsys: pytest.Ca
     assert not (tmp_path / "run").exists()
 
 
+def test_an_unreachable_cluster_is_one_line_before_any_folder(tmp_path: Path) -> None:
+    """In a process of its own (this one is already connected): refused in seconds, where
+    ``ray.init`` would retry for minutes."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "evaluation"
+    done = subprocess.run([sys.executable, "-m", "transrl_sumo.cli", "evaluate", str(TINY),
+                           "--policies", "shortest", "--episodes", "1", "--backend", "ray",
+                           "--ray-address", "127.0.0.1:9", "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        "transrl-sumo: error: cannot connect to Ray at 127.0.0.1:9 (Connection refused): "
+        "start the cluster there with `ray start --head` first"]
+    assert not out.exists()
+
+
 def test_an_address_without_the_ray_backend_is_refused() -> None:
     with pytest.raises(SettingError, match="needs the ray backend"):
         Backend(address="auto")
@@ -265,3 +283,14 @@ def test_a_sweep_task_killed_mid_run_runs_again_from_its_checkpoint(tmp_path: Pa
     assert list(episodes["seed"]) == list(range(12))
     pd.testing.assert_frame_equal(episodes.drop(columns="wall_seconds"),
                                   reference.drop(columns="wall_seconds"), check_exact=True)
+
+
+def test_the_ray_backend_without_ray_installed_is_one_line(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    from transrl_sumo.backends.config import connect
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    with pytest.raises(UsageError, match=r'needs Ray 2\.61\.0: pip install -e "\.\[ray\]"$'):
+        connect(RAY)

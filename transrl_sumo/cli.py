@@ -341,7 +341,8 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     context = config(args, AssignmentContext)
     eval_config = config(args, EvaluationConfig, context=context)
     backend = _backend(args)
-    out = check_inputs(args.network, eval_config, args.out, "--out")  # no folder if refused
+    out = check_inputs(args.network, eval_config, args.out, "--out",  # no folder if refused
+                       backend=backend)
     update, close = _counter(len(eval_config.policies) * eval_config.episodes, "evaluate", "ep")
     try:
         evaluate(args.network, eval_config, out, progress=update, backend=backend)

@@ -76,7 +76,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from transrl_sumo.backends.config import LOCAL, Backend
+from transrl_sumo.backends.config import LOCAL, Backend, connect
 from transrl_sumo.backends.ray_workers import ENV_ACTOR_CPUS
 from transrl_sumo.errors import UsageError
 from transrl_sumo.evaluation.curves import METHOD as CURVE_METHOD
@@ -761,6 +761,8 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
     steps = resolve_scenario(network).timing.intervals  # before --out: a refused one leaves none
     budget = BUDGETS[budget_name]
     check_selection_seeds(budget, network)
+    if backend.uses_ray:
+        connect(backend)  # an unreachable cluster is refused before the folder is made
     out = check_output_dir(out_dir or f"runs/reproduce-{network}-{budget_name}", out_label)
     say = log or (lambda message: None)
     engine = _Engine(workers, backend, progress)

@@ -13,6 +13,7 @@ keeps its connection.
 
 from __future__ import annotations
 
+import socket
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,6 +21,8 @@ from transrl_sumo.errors import TransRLError, UsageError
 from transrl_sumo.settings import SettingError, setting, validate
 
 BACKENDS = ("local", "ray")
+#: Seconds to reach a cluster's address before giving up (Ray itself retries for minutes).
+CONNECT_TIMEOUT_S = 5.0
 #: The Ray version the ``ray`` extra installs (pyproject.toml).
 RAY_PIN = "2.61.0"
 
@@ -88,6 +91,8 @@ def connect(backend: Backend) -> Any:
     ray = ray_module()
     if ray.is_initialized():
         return ray
+    if backend.address not in (None, "auto"):
+        _reachable(str(backend.address))
     options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                                "configure_logging": False}
     try:
@@ -97,9 +102,24 @@ def connect(backend: Backend) -> Any:
             ray.init(address=backend.address, **options)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         where = backend.address or "a local instance"
-        raise UsageError(f"cannot connect to Ray at {where} "
-                         f"({' '.join(str(exc).split())[:120]})") from None
+        text = " ".join(str(exc).split())
+        if "Could not find any running Ray instance" in text:
+            text = "no Ray cluster runs on this machine: start one with `ray start --head`"
+        raise UsageError(f"cannot connect to Ray at {where} ({text[:160]})") from None
     return ray
+
+
+def _reachable(address: str) -> None:
+    """Raise a one-line UsageError unless ``HOST:PORT`` accepts a connection in
+    :data:`CONNECT_TIMEOUT_S` (``ray.init`` would wait minutes for an absent cluster)."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        with socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise UsageError(f"cannot connect to Ray at {address} ({reason}): start the cluster "
+                         "there with `ray start --head` first") from None
 
 
 def cluster_cpus(backend: Backend) -> int:

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from transrl_sumo.backends.config import LOCAL, Backend
+from transrl_sumo.backends.config import LOCAL, Backend, connect
 from transrl_sumo.demand import beta_setting
 from transrl_sumo.errors import SimulationError
 from transrl_sumo.evaluation.episode_log import (
@@ -157,7 +157,7 @@ def recorded_config(network: str | Path, config: EvaluationConfig) -> Evaluation
 
 
 def check_inputs(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
-                 out_label: str = "out_dir") -> Path:
+                 out_label: str = "out_dir", backend: Backend = LOCAL) -> Path:
     """Everything :func:`evaluate` can check before any solve or simulation: the output
     directory (created, last, so that a refused run leaves no new folder; named
     ``out_label`` in the error), the scenario, its incidents and every policy specification
@@ -172,6 +172,8 @@ def check_inputs(network: str | Path, config: EvaluationConfig, out_dir: Path | 
         raise SettingError(EvaluationConfig, "incidents", problem)
     for spec in config.policies:
         check_policy_spec(spec, scenario)
+    if backend.uses_ray:
+        connect(backend)  # an unreachable cluster is refused here, before the folder exists
     return check_output_dir(out_dir, out_label)
 
 
@@ -237,7 +239,7 @@ def evaluate(network: str | Path, config: EvaluationConfig, out_dir: Path | str,
         SimulationError: when the workers died more often than that (one line; a re-run
             continues).
     """
-    check_inputs(network, config, out_dir)  # before any solve or simulation
+    check_inputs(network, config, out_dir, backend=backend)  # before any solve or simulation
     for line in training_condition_warnings(network, config):
         log.warning(line)
     out_dir = Path(out_dir)

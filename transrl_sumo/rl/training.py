@@ -98,7 +98,7 @@ from transrl_sumo.assignment import (
     so_solver_setting,
     sumo_iterations_setting,
 )
-from transrl_sumo.backends.config import LOCAL, Backend
+from transrl_sumo.backends.config import LOCAL, Backend, connect
 from transrl_sumo.demand import beta_setting
 from transrl_sumo.errors import UsageError
 from transrl_sumo.io import (
@@ -657,6 +657,8 @@ def train(network: str | Path, config: TrainConfig, out_dir: Path | str,
         if finished is not None:
             return finished
         checkpoint = _resumable_checkpoint(store, target, scenario.timing.intervals)
+    if backend.uses_ray:
+        connect(backend)  # an unreachable cluster is refused before --out is made
     def resumable() -> bool:
         return store.exists() or (out_dir / "model.zip").exists()
 
