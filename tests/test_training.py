@@ -230,13 +230,14 @@ def test_a_killed_sumo_worker_is_replaced_and_the_run_is_unchanged(
 def test_a_worker_killed_more_often_than_max_restarts_stops_the_run_in_one_line(
         tmp_path: Path) -> None:
     def kill_always(done: int) -> None:
-        os.kill(worker_pids()[0], signal.SIGKILL)
+        if done in (4, 6):  # both workers alive then (the first kill replaced at 4's save)
+            os.kill(worker_pids()[0], signal.SIGKILL)
 
     with pytest.raises(SimulationError, match="died 2 times") as failure:
         train(str(TINY), _sac(max_restarts=1, checkpoint_episodes=2), tmp_path,
               progress=kill_always)
     assert "\n" not in str(failure.value)
-    assert _latest(tmp_path) == "episodes-000002"  # kept for --resume
+    assert _latest(tmp_path) == "episodes-000004"  # kept for --resume
 
 
 @pytest.mark.parametrize("part", ["replay_buffer.pkl", "latest"])

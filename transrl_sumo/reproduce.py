@@ -814,7 +814,10 @@ def _study(network: str, budget: Budget, out: Path, engine: _Engine,
         todo = [run for runs in planned.values() for run in runs
                 if not finished_before[run.directory]]
         say(f"[{tag}] training {len(todo)} runs as Ray tasks")
+        started = time.perf_counter()
         swept = train_on_ray(network, todo, backend, engine.progress)
+        if todo:
+            timings["training sweep on Ray (wall)"] = time.perf_counter() - started
     for beta, runs in planned.items():
         beta_dir = out / f"beta-{beta:g}"
         all_runs += runs
@@ -828,7 +831,7 @@ def _study(network: str, budget: Budget, out: Path, engine: _Engine,
             episodes = train(network, run.config, run.directory, resume=True, backend=backend)
             seconds = (float("nan") if finished else
                        swept.get(run.directory, time.perf_counter() - started))
-            timings[f"train {name}"] = seconds
+            timings[f"train {name}" + (OVERLAPPING if run.directory in swept else "")] = seconds
             curves.setdefault(_curve_name(run, beta), []).append(episodes)
             train_rows.append(training_row(run, beta, episodes, seconds, steps))
             train_episodes.append(tag_training_episodes(run, beta, episodes))
@@ -878,6 +881,11 @@ RUN_TASK_CPUS = 0.5
 def run_cpus(config: TrainConfig) -> float:
     """CPUs of a training run on Ray: its learner task and its env actors."""
     return RUN_TASK_CPUS + config.n_envs * ENV_ACTOR_CPUS
+
+
+#: Marks a stage timing that ran alongside others (a run of a Ray sweep): left out of the total,
+#: which counts the sweep's wall time instead.
+OVERLAPPING = " (Ray task, overlapping)"
 
 
 def _train_task(network: str, config: TrainConfig, directory: Path, backend: Backend,
@@ -1286,7 +1294,7 @@ def _report(network: str, budget: Budget, out: Path, episodes: pd.DataFrame,
                           "episodes and training seeds)",
                           interval_s=resolve_scenario(network).timing.interval)
     eval_rows = episodes.groupby("beta")["wall_seconds"].mean()
-    known = [v for v in timings.values() if not math.isnan(v)]
+    known = [v for k, v in timings.items() if not math.isnan(v) and not k.endswith(OVERLAPPING)]
     lines = [f"# Reproduction: {network}{where}, budget `{budget.name}`", "",
              *design_lines(network, budget), "",
              summary_markdown(families, title),
