@@ -316,3 +316,44 @@ def test_trips_without_a_path_are_left_out_and_counted(tmp_path: Path) -> None:
     assert [(od.id, od.demand) for od in load_scenario(out).ods] == [("in__out", (12.0,))]
     assert ("Left out: 2.0 vehicles of trips without a path in the network (2 whole pairs"
             in (out / "README.md").read_text())
+
+
+def _typed_routes(tmp_path: Path, vtype: str) -> Path:
+    """60 vehicles of type ``short`` (a flow) and one untyped vehicle on the tiny net."""
+    routes = tmp_path / "typed.rou.xml"
+    routes.write_text(f"""<routes>
+    {vtype}
+    <route id="r" edges="in mid out"/>
+    <vehicle id="plain" depart="5" route="r"/>
+    <flow id="f" type="short" route="r" begin="0" end="600" vehsPerHour="360"/>
+</routes>
+""")
+    return routes
+
+
+def test_the_most_used_vehicle_type_becomes_the_scenarios_car(tmp_path: Path) -> None:
+    routes = _typed_routes(tmp_path, '<vType id="short" length="4.3" minGap="1.5" '
+                                     'sigma="0.3" carFollowModel="IDM"/>')
+    out = tmp_path / "typed"
+    assert _import(out, TINY / "tiny.net.xml", "--routes", str(routes)) == 0
+    text = (out / "scenario.toml").read_text()
+    assert "[vehicle]\nlength = 4.3\nmin_gap = 1.5\nsigma = 0.3\n" in text
+    car = load_scenario(out).vehicle
+    assert (car.length, car.min_gap, car.sigma, car.tau) == (4.3, 1.5, 0.3, 1.0)
+    readme = (out / "README.md").read_text()
+    assert ("Vehicles: the most used type 'short' (60 of 61 vehicles) as `[vehicle]` "
+            "(length=4.3, minGap=1.5, sigma=0.3); every vehicle of the scenario is that car "
+            "(its car-following model IDM is not carried: Krauss).") in readme
+
+
+def test_a_truck_type_or_no_type_keeps_sumos_default_car(tmp_path: Path, tiny: Path) -> None:
+    routes = _typed_routes(tmp_path, '<vType id="short" vClass="truck" length="12"/>')
+    out = tmp_path / "trucks"
+    assert _import(out, TINY / "tiny.net.xml", "--routes", str(routes)) == 0
+    assert "[vehicle]" not in (out / "scenario.toml").read_text()
+    assert load_scenario(out).vehicle.is_default
+    assert ("the most used type 'short' (60 of 61 vehicles) is a truck; the scenario inserts "
+            "SUMO's default passenger car instead.") in (out / "README.md").read_text()
+    # the tiny fixture's own type "car" is a passenger car without attributes: the default
+    assert "[vehicle]" not in (tiny / "scenario.toml").read_text()
+    assert "Vehicles: SUMO's default car" in (tiny / "README.md").read_text()

@@ -60,10 +60,12 @@ REACTION_TIME_S = 1.0
 DAWDLE_SPEED_LOSS = 0.75
 
 
-def newell_capacity(speed: float, jam_density: float) -> float:
-    """veh/h/lane at which vehicles at ``speed`` m/s keep their reaction time's distance plus
-    the jam spacing (``jam_density`` veh/km/lane): Newell's triangular diagram's capacity."""
-    return 3600.0 * speed / (speed * REACTION_TIME_S + 1000.0 / jam_density)
+def newell_capacity(speed: float, jam_density: float,
+                    reaction_time: float = REACTION_TIME_S) -> float:
+    """veh/h/lane at which vehicles at ``speed`` m/s keep their reaction time's distance
+    (``reaction_time`` s) plus the jam spacing (``jam_density`` veh/km/lane): Newell's
+    triangular diagram's capacity."""
+    return 3600.0 * speed / (speed * reaction_time + 1000.0 / jam_density)
 
 
 def road_type(speed: float) -> RoadTypeDefaults:

@@ -157,7 +157,8 @@ class CTMNetwork:
 def link_fundamental_diagram(scenario: Scenario, link: str) -> LinkFD:
     """The calibrated (unperturbed) fundamental diagram of a link: scenario values, else the
     road type's (capacity capped on slow streets, :func:`~transrl_sumo.ctm.fundamental.
-    newell_capacity`)."""
+    newell_capacity`), with the jam density of the scenario's car (``[vehicle]``: one vehicle
+    per length + min_gap) where it is not SUMO's default."""
     edge = scenario.network.edges[link]
     params = scenario.link_params.get(link)
     defaults = road_type(edge.speed)
@@ -166,10 +167,12 @@ def link_fundamental_diagram(scenario: Scenario, link: str) -> LinkFD:
         return default if value is None else value
 
     default_speed = edge.speed - DAWDLE_SPEED_LOSS
+    car = scenario.vehicle  # SUMO's default car: the road types' own values, bit for bit
     v = pick(params.free_flow_speed if params else None, default_speed)
-    jam = pick(params.jam_density if params else None, defaults.jam_density)
+    jam = pick(params.jam_density if params else None,
+               defaults.jam_density if car.is_default else car.jam_density)
     capacity = pick(params.capacity if params else None,
-                    min(defaults.capacity, newell_capacity(default_speed, jam)))
+                    min(defaults.capacity, newell_capacity(default_speed, jam, car.tau)))
     drop = params.discharge_capacity if params else None
     return LinkFD(v=v, capacity=capacity * edge.lanes / 3600.0,
                   jam_density=jam * edge.lanes / 1000.0,

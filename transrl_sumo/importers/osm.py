@@ -29,7 +29,7 @@ from transrl_sumo.importers.plain import (
     run_plain_netconvert,
     write_explicit_lengths,
 )
-from transrl_sumo.importers.sumo_demand import read_demand_files
+from transrl_sumo.importers.sumo_demand import read_demand
 from transrl_sumo.settings import setting, validate
 
 #: Road classes (OSM ``highway`` values) kept by default; each brings its ``_link`` class.
@@ -102,7 +102,7 @@ def read_osm(file: Path, options: OsmOptions | None) -> PlainSource:
         raise ScenarioError(file, f"no drivable roads: none of its {counts[1]} ways has a "
                             f"highway class of {', '.join(options.road_classes)} (or their "
                             "_link classes; see --road-classes)")
-    releases = read_demand_files(options.routes) if options.routes else None
+    releases, vehicle_types = read_demand(options.routes) if options.routes else (None, {})
     name = file.name
     for suffix in SUFFIXES:
         name = name.removesuffix(suffix)
@@ -127,7 +127,8 @@ def read_osm(file: Path, options: OsmOptions | None) -> PlainSource:
 
     files = ", ".join(str(f) for f in options.routes) or "fringe-zone demand"
     return PlainSource(name=name, source=f"the OpenStreetMap extract {file} ({files})",
-                       convert=convert, releases=releases, options=options)
+                       convert=convert, releases=releases, options=options,
+                       vehicle_types=vehicle_types)
 
 
 def _scan(osmium, file: Path, wanted: frozenset[str]

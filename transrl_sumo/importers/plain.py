@@ -18,8 +18,8 @@ import math
 import re
 import subprocess
 import xml.etree.ElementTree as ET
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from transrl_sumo.errors import ScenarioError, UsageError
@@ -31,7 +31,7 @@ from transrl_sumo.importers.paths import od_paths
 from transrl_sumo.importers.plan import ImportPlan
 from transrl_sumo.importers.profile import spread_static
 from transrl_sumo.importers.selection import PlannedOD, controlled_ods, observed_links
-from transrl_sumo.importers.sumo_demand import Release
+from transrl_sumo.importers.sumo_demand import Release, dominant_vehicle_type
 from transrl_sumo.scenario.load import MAX_EPISODE_S
 from transrl_sumo.scenario.model import RoadNetwork
 from transrl_sumo.scenario.paths import routing_graph
@@ -93,6 +93,7 @@ class PlainSource:
         releases: the vehicles of the demand files, or None (fringe demand).
         options: the demand options.
         notes: the reader's notes known before conversion.
+        vehicle_types: the demand files' ``vType`` definitions (id -> attributes).
     """
 
     name: str
@@ -101,6 +102,7 @@ class PlainSource:
     releases: tuple[Release, ...] | None
     options: PlainOptions
     notes: tuple[str, ...] = ()
+    vehicle_types: Mapping[str, Mapping[str, str]] = field(default_factory=dict)
 
 
 def run_plain_netconvert(inputs: list[str], directory: Path, where: Path,
@@ -166,7 +168,10 @@ def plan_plain(source: PlainSource, notes: tuple[str, ...], built: RoadNetwork,
     """
     routing = routing_graph(built)
     interval = config.interval
+    vehicle: dict[str, float] = {}
     if source.releases is not None:
+        vehicle, sentence = dominant_vehicle_type(source.releases, dict(source.vehicle_types))
+        notes = (*notes, sentence)
         check_releases(source.releases, built)
         begin = source_begin(source.releases, source.options.begin, interval)
         releases = tuple(r.shifted(-begin) for r in source.releases) if begin else \
@@ -208,7 +213,7 @@ def plan_plain(source: PlainSource, notes: tuple[str, ...], built: RoadNetwork,
         clearance=config.clearance, nodes=tuple(SourceNode(id=n) for n in nodes), links=links,
         ods=ods, controlled=controlled, observed=observed, notes=source.notes + notes,
         choices=_choices(config, horizon, demand_choice, len(controlled), len(observed)),
-        contents=_contents(directory, len(nodes), len(links), signals))
+        contents=_contents(directory, len(nodes), len(links), signals), vehicle=vehicle)
 
 
 def source_begin(releases: tuple[Release, ...], begin: int | None, interval: int) -> int:

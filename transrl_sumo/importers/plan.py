@@ -13,8 +13,8 @@ the k paths'.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
 
 from transrl_sumo.importers.check import fail
 from transrl_sumo.importers.config import STATIC_HORIZON_S, ImportConfig
@@ -50,6 +50,7 @@ class ImportPlan:
         notes: the reader's conversion notes; choices: the importer's, one sentence each.
         contents: README lines describing the network files (empty: the writer's own line
             for ``net.nod.xml`` and ``net.edg.xml``).
+        vehicle: ``[vehicle]`` values of scenario.toml (empty: SUMO's default car).
     """
 
     name: str
@@ -66,6 +67,7 @@ class ImportPlan:
     notes: tuple[str, ...]
     choices: tuple[str, ...]
     contents: tuple[str, ...] = ()
+    vehicle: Mapping[str, float] = field(default_factory=dict)
 
     @property
     def vehicles(self) -> float:

@@ -14,8 +14,10 @@ read (SUMO's route-file format, https://sumo.dlr.de/docs/Definition_of_Vehicles,
 - ``<routeDistribution>`` whose ``<route>`` children give ``edges`` (or ``refId``) and
   ``probability``: a vehicle using it counts as a share of one vehicle on each member route.
 
-``vType``, ``person``, ``container``, stops and other vehicle attributes are ignored (every
-vehicle counts as one passenger car). TAZ and junction trips (``fromTaz``, ``fromJunction``),
+``vType`` definitions and each vehicle's ``type`` are read (:func:`read_demand`; the importer
+carries the most used type into ``[vehicle]``: :func:`dominant_vehicle_type`); ``person``,
+``container``, stops and other vehicle attributes are ignored (every vehicle counts as one
+car). TAZ and junction trips (``fromTaz``, ``fromJunction``),
 triggered departures, nested distributions and any other element (``<interval>``,
 ``<include>``, ...) are refused. Times are seconds, or
 ``[[d:]h:]m:s``. Every problem is a one-line :class:`~transrl_sumo.errors.ScenarioError` naming
@@ -34,12 +36,15 @@ from typing import Any
 from xml.parsers import expat
 
 from transrl_sumo.errors import ScenarioError
+from transrl_sumo.scenario.model import VEHICLE_KEYS
 
 #: SUMO's default end of a flow without ``end``, s (24 hours).
 FLOW_DEFAULT_END_S = 86400.0
 #: Most vehicles one ``<flow>`` may release (a typo in ``end`` must not allocate forever).
 MAX_FLOW_VEHICLES = 10_000_000
-#: Elements that are skipped with their content.
+#: SUMO's type of a vehicle without ``type``.
+DEFAULT_VTYPE = "DEFAULT_VEHTYPE"
+#: Elements that are skipped with their content (a ``vType``'s attributes are kept first).
 _SKIPPED = {"vType", "vTypeDistribution", "person", "personFlow", "container",
             "containerFlow", "param", "stop"}
 #: Root elements of a file holding vehicles.
@@ -72,6 +77,7 @@ class Release:
     rate_end: float = 0.0
     rate: float = 0.0
     weight: float = 1.0
+    vtype: str = DEFAULT_VTYPE
 
     def vehicles_between(self, start: float, end: float) -> float:
         """Vehicles (mean for a random flow) departing in [start, end) s."""
@@ -115,17 +121,27 @@ def _index_at(release: Release, t: float) -> int:
 
 
 def read_demand_files(files: tuple[Path, ...]) -> tuple[Release, ...]:
-    """Every vehicle release of ``files``, in file order.
+    """Every vehicle release of ``files``, in file order (:func:`read_demand`'s releases)."""
+    return read_demand(files)[0]
+
+
+def read_demand(files: tuple[Path, ...]
+                ) -> tuple[tuple[Release, ...], dict[str, dict[str, str]]]:
+    """Every vehicle release of ``files``, in file order, and the ``vType`` definitions
+    (id -> attributes, the last definition of an id wins).
 
     Raises:
         ScenarioError: a missing or unreadable file, bad XML, or an element that cannot be read
             (file and line).
     """
     routes: dict[str, tuple[tuple[tuple[str, ...], float], ...]] = {}
+    vtypes: dict[str, dict[str, str]] = {}
     releases: list[Release] = []
     for file in files:
-        releases += _RouteFile(file, routes).read()
-    return tuple(releases)
+        reader = _RouteFile(file, routes)
+        releases += reader.read()
+        vtypes.update(reader.vtypes)
+    return tuple(releases), vtypes
 
 
 class _RouteFile:
@@ -138,6 +154,7 @@ class _RouteFile:
         self.releases: list[Release] = []
         self.stack: list[tuple[str, dict[str, str], int]] = []
         self.child_routes: list[tuple[tuple[str, ...], float]] = []
+        self.vtypes: dict[str, dict[str, str]] = {}
         self.skip_depth = 0
         self.parser = expat.ParserCreate()
         self.parser.StartElementHandler = self.start
@@ -162,6 +179,8 @@ class _RouteFile:
 
     def start(self, tag: str, attrs: dict[str, str]) -> None:
         line = self.parser.CurrentLineNumber
+        if not self.skip_depth and tag == "vType" and attrs.get("id"):
+            self.vtypes[attrs["id"]] = dict(attrs)
         if self.skip_depth or tag in _SKIPPED:
             self.skip_depth += 1
             return
@@ -238,7 +257,8 @@ class _RouteFile:
             origin, destination = ((route[0], route[-1]) if route is not None
                                    else (attrs["from"], attrs["to"]))
             self.releases.append(Release(origin=origin, destination=destination, route=route,
-                                         where=where, weight=share, **timing))
+                                         where=where, weight=share,
+                                         vtype=attrs.get("type", DEFAULT_VTYPE), **timing))
 
     def _routes_of(self, name: str, tag: str, attrs: dict[str, str], line: int,
                    members: list[tuple[tuple[str, ...], float]]
@@ -344,3 +364,60 @@ def _flow_timing(reader: _RouteFile, name: str, attrs: dict[str, str], line: int
         reader.fail(line, f"{name}: releases {count} vehicles, at most {MAX_FLOW_VEHICLES} are "
                     "allowed (check begin, end and the rate)")
     return {"first": begin, "period": period, "count": count}
+
+
+#: vType attribute -> ``[vehicle]`` key of scenario.toml.
+VTYPE_KEYS = {"length": "length", "minGap": "min_gap", "accel": "accel", "decel": "decel",
+              "sigma": "sigma", "tau": "tau", "maxSpeed": "max_speed"}
+
+
+def dominant_vehicle_type(releases: tuple[Release, ...], vtypes: dict[str, dict[str, str]]
+                          ) -> tuple[dict[str, float], str]:
+    """The ``[vehicle]`` values of the type most vehicles of ``releases`` use (empty: SUMO's
+    default car) and one sentence for the scenario's README saying what was carried.
+
+    Only a passenger car is carried (another ``vClass`` has other defaults than the copy of
+    SUMO's default car the scenario inserts), and only the attributes of :data:`VTYPE_KEYS`
+    (a car-following model other than Krauss is named in the sentence, not carried).
+    """
+    counts: dict[str, float] = {}
+    for release in releases:
+        counts[release.vtype] = counts.get(release.vtype, 0.0) + release.vehicles
+    total = sum(counts.values())
+    if not counts or total <= 0:
+        return {}, "No vehicle type: SUMO's default car."
+    name = max(sorted(counts), key=lambda k: counts[k])
+    share = f"{counts[name]:.0f} of {total:.0f} vehicles"
+    definition = vtypes.get(name)
+    if definition is None:
+        return {}, f"Vehicles: SUMO's default car ({share} use it)."
+    vclass = definition.get("vClass", "passenger")
+    if vclass != "passenger":
+        return {}, (f"Vehicles: the most used type {name!r} ({share}) is a {vclass}; the "
+                    "scenario inserts SUMO's default passenger car instead.")
+    values: dict[str, float] = {}
+    left_out = []
+    for attribute, key in VTYPE_KEYS.items():
+        if attribute not in definition:
+            continue
+        _, _, low, high, _ = VEHICLE_KEYS[key]
+        try:
+            value = float(definition[attribute])
+        except ValueError:
+            value = math.nan
+        if low <= value <= high:
+            values[key] = value
+        else:
+            left_out.append(f"{attribute}={definition[attribute]}")
+    carried = ", ".join(f"{a}={definition[a]}" for a in VTYPE_KEYS
+                        if a in definition and VTYPE_KEYS[a] in values)
+    model = definition.get("carFollowModel", "Krauss")
+    sentence = (f"Vehicles: the most used type {name!r} ({share}) as `[vehicle]`"
+                + (f" ({carried})" if carried else " (SUMO's default values)") + "; every "
+                "vehicle of the scenario is that car")
+    if model != "Krauss":
+        sentence += f" (its car-following model {model} is not carried: Krauss)"
+    if left_out:
+        sentence += ("; left at SUMO's defaults, out of the scenario's bounds: "
+                     + ", ".join(left_out))
+    return values, sentence + "."

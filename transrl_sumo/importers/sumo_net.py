@@ -20,7 +20,7 @@ from transrl_sumo.importers.plain import (
     run_plain_netconvert,
     write_explicit_lengths,
 )
-from transrl_sumo.importers.sumo_demand import read_demand_files
+from transrl_sumo.importers.sumo_demand import read_demand
 
 
 def read_sumo(net: Path, options: PlainOptions | None) -> PlainSource:
@@ -32,7 +32,7 @@ def read_sumo(net: Path, options: PlainOptions | None) -> PlainSource:
     options = options or PlainOptions()
     if not net.is_file():
         raise ScenarioError(net, "no such file")
-    releases = read_demand_files(options.routes) if options.routes else None
+    releases, vehicle_types = read_demand(options.routes) if options.routes else (None, {})
     name = net.name.removesuffix(".gz").removesuffix(".xml").removesuffix(".net")
 
     def convert(directory: Path) -> tuple[str, ...]:
@@ -47,4 +47,5 @@ def read_sumo(net: Path, options: PlainOptions | None) -> PlainSource:
 
     files = ", ".join(str(f) for f in options.routes) or "no demand file"
     return PlainSource(name=name, source=f"the SUMO network {net} ({files})", convert=convert,
-                       releases=releases, options=options)
+                       releases=releases, options=options,
+                       vehicle_types=vehicle_types)

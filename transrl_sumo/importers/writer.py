@@ -75,6 +75,8 @@ def scenario_toml(plan: ImportPlan) -> str:
         if od.baseline is not None:
             out.append("baseline = [" + ", ".join(repr(float(r)) for r in od.baseline) + "]")
     out += ["", "[observe]", f"links = {_strings(plan.observed)}"]
+    if plan.vehicle:
+        out += ["", "[vehicle]", *(f"{k} = {float(v)!r}" for k, v in plan.vehicle.items())]
     for link in plan.links:
         params = [(k, v) for k, v in (("capacity", link.capacity),
                                       ("jam_density", link.jam_density)) if v is not None]

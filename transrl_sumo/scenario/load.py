@@ -16,6 +16,7 @@ from transrl_sumo.scenario.build import build_network, find_sources
 from transrl_sumo.scenario.model import (
     GUIDANCE_MODES,
     SIMULATION_MODES,
+    VEHICLE_KEYS,
     GuidanceSettings,
     Incident,
     LinkModelParams,
@@ -24,6 +25,7 @@ from transrl_sumo.scenario.model import (
     Scenario,
     SimulationSettings,
     Timing,
+    VehicleType,
     decision_edge_problem,
 )
 from transrl_sumo.scenario.network import read_network
@@ -39,7 +41,7 @@ from transrl_sumo.scenario.ue_baseline import attach_ue_baseline
 SCENARIO_FILE = "scenario.toml"
 
 _TOP_KEYS = {"name", "description", "timing", "reward", "od", "observe", "links", "incident",
-             "simulation", "guidance", "movements"}
+             "simulation", "guidance", "movements", "vehicle"}
 _TIMING_KEYS = {"interval", "intervals", "clearance"}
 _REWARD_KEYS = {"scale"}
 _OD_KEYS = {"id", "origin", "destination", "demand", "paths", "k", "max_overlap",
@@ -214,6 +216,7 @@ def load_scenario(directory: Path | str, *, calibration: bool = True) -> Scenari
                     if reward.has("scale") else None)  # None: the rule of sumo.reward
     simulation = _read_simulation(_Reader(file, top.raw("simulation", {}), "simulation",
                                           _SIMULATION_KEYS))
+    vehicle = _read_vehicle(_Reader(file, top.raw("vehicle", {}), "vehicle", set(VEHICLE_KEYS)))
     guidance_reader = _Reader(file, top.raw("guidance", {}), "guidance", _GUIDANCE_KEYS)
     guidance = _read_guidance(guidance_reader)
 
@@ -279,6 +282,7 @@ def load_scenario(directory: Path | str, *, calibration: bool = True) -> Scenari
         movement_weights=movement_weights,
         incidents=incidents,
         simulation=simulation,
+        vehicle=vehicle,
         guidance=guidance,
         ue_baseline_file=ue_baseline_file,
         calibration_file=calibration_file,
@@ -321,6 +325,16 @@ def _read_simulation(reader: _Reader) -> SimulationSettings:
         meso_junction_control=reader.boolean("meso_junction_control",
                                              default.meso_junction_control),
         meso_lane_queue=reader.boolean("meso_lane_queue", default.meso_lane_queue), **taus)
+
+
+def _read_vehicle(reader: _Reader) -> VehicleType:
+    """``[vehicle]``: the car SUMO inserts (SUMO's default car where a key is absent)."""
+    default = VehicleType()
+    values = {}
+    for key, (name, _, low, high, unit) in VEHICLE_KEYS.items():
+        values[name] = reader.number(key, getattr(default, name))
+        _check_range(reader, f"vehicle.{key}", values[name], low, high, unit)
+    return VehicleType(**values)
 
 
 def _read_guidance(reader: _Reader) -> GuidanceSettings:

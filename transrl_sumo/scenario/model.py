@@ -250,6 +250,48 @@ SIMULATION_MODES = ("micro", "meso")
 
 
 @dataclass(frozen=True)
+class VehicleType:
+    """The car SUMO inserts for every vehicle (``[vehicle]`` of scenario.toml); the defaults
+    are SUMO 1.28's ``DEFAULT_VEHTYPE`` (a Krauss passenger car), which a scenario without the
+    table uses as it is.
+
+    Attributes:
+        length, min_gap: m (SUMO's ``length``, ``minGap``): the jam spacing is their sum.
+        accel, decel: m/s^2; sigma: Krauss driver imperfection in [0, 1]; tau: s, the
+            drivers' desired time headway; max_speed: m/s.
+    """
+
+    length: float = 5.0
+    min_gap: float = 2.5
+    accel: float = 2.6
+    decel: float = 4.5
+    sigma: float = 0.5
+    tau: float = 1.0
+    max_speed: float = 55.56
+
+    @property
+    def is_default(self) -> bool:
+        return self == VehicleType()
+
+    @property
+    def jam_density(self) -> float:
+        """veh/km/lane: one vehicle per length + min_gap."""
+        return 1000.0 / (self.length + self.min_gap)
+
+
+#: scenario.toml ``[vehicle]`` key -> (VehicleType field, SUMO attribute, lowest, highest, unit).
+VEHICLE_KEYS: dict[str, tuple[str, str, float, float, str]] = {
+    "length": ("length", "length", 0.5, 50.0, " m"),
+    "min_gap": ("min_gap", "minGap", 0.0, 20.0, " m"),
+    "accel": ("accel", "accel", 0.1, 20.0, " m/s^2"),
+    "decel": ("decel", "decel", 0.1, 20.0, " m/s^2"),
+    "sigma": ("sigma", "sigma", 0.0, 1.0, ""),
+    "tau": ("tau", "tau", 0.05, 10.0, " s"),
+    "max_speed": ("max_speed", "maxSpeed", 1.0, 150.0, " m/s"),
+}
+
+
+@dataclass(frozen=True)
 class SimulationSettings:
     """How SUMO, the true system, simulates this scenario (``[simulation]`` of scenario.toml).
 
@@ -371,6 +413,8 @@ class Scenario:
     movement_weights: Mapping[tuple[str, str], float] = field(default_factory=dict)
     incidents: tuple[Incident, ...] = ()
     simulation: SimulationSettings = SimulationSettings()
+    #: The vehicle type of every vehicle in SUMO and of the CTM's default jam density.
+    vehicle: VehicleType = VehicleType()
     guidance: GuidanceSettings = GuidanceSettings()
     #: The stored UE baseline this scenario's ODs follow (beside scenario.toml or in the
     #: cache), None if there is none; it enters the scenario's fingerprint.

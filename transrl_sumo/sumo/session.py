@@ -45,7 +45,7 @@ import numpy as np
 from transrl_sumo.actions import interleave, largest_remainder
 from transrl_sumo.demand import departure_times
 from transrl_sumo.errors import SimulationError
-from transrl_sumo.scenario.model import Incident, Scenario
+from transrl_sumo.scenario.model import VEHICLE_KEYS, Incident, Scenario
 from transrl_sumo.sumo.guidance import PREFIX, EnRouteGuidance
 from transrl_sumo.sumo.options import SumoOptions, simulation_options
 from transrl_sumo.sumo_home import sumo_binary
@@ -54,6 +54,9 @@ from transrl_sumo.sumo_home import sumo_binary
 _live_session: SumoSession | None = None
 
 VEHICLE_TYPE = "DEFAULT_VEHTYPE"
+#: The type of the vehicles of a scenario with a ``[vehicle]`` table (a copy of SUMO's
+#: default car with that table's values).
+SCENARIO_VEHICLE_TYPE = "transrl_car"
 DETECTOR_PREFIX = "transrl_e1_"
 #: Meso: one induction loop per observed link (SUMO's meso loops count the whole edge's
 #: segment, every lane), never reset during an episode (period: the cut-off + 1 s).
@@ -364,7 +367,24 @@ class SumoSession:
                                capture.text + chatter.getvalue()) from None
         return traci
 
+    @property
+    def vehicle_type(self) -> str:
+        """The type id every vehicle is inserted with."""
+        return VEHICLE_TYPE if self.scenario.vehicle.is_default else SCENARIO_VEHICLE_TYPE
+
     def _add_routes(self, sim: Any) -> None:
+        vehicle = self.scenario.vehicle
+        if not vehicle.is_default:  # a copy of the default car with the scenario's values
+            types = sim.vehicletype
+            types.copy(VEHICLE_TYPE, SCENARIO_VEHICLE_TYPE)
+            for setter, value in ((types.setLength, vehicle.length),
+                                  (types.setMinGap, vehicle.min_gap),
+                                  (types.setAccel, vehicle.accel),
+                                  (types.setDecel, vehicle.decel),
+                                  (types.setImperfection, vehicle.sigma),
+                                  (types.setTau, vehicle.tau),
+                                  (types.setMaxSpeed, vehicle.max_speed)):
+                setter(SCENARIO_VEHICLE_TYPE, value)
         for od in self.scenario.ods:
             for p, path in enumerate(od.paths):
                 sim.route.add(route_id(od.id, p), list(path))
@@ -517,12 +537,12 @@ class SumoSession:
         cutoff = self.scenario.timing.cutoff
         if len(departs) and (departs.min() < self.now or departs.max() >= cutoff):
             raise ValueError("departures must lie between now and the cut-off")
-        add, guidance = sim.vehicle.add, self.guidance
+        add, guidance, vehicle_type = sim.vehicle.add, self.guidance, self.vehicle_type
         od_index = {od.id: i for i, od in enumerate(self.scenario.ods)}
         rows = zip(od_ids, path_indices.tolist(), departs.tolist(), tags, strict=True)
         for od_id, p, t, tag in rows:
             vehicle, route = f"{od_id}.{tag}", route_id(od_id, p)
-            add(vehicle, route, typeID=VEHICLE_TYPE, depart=str(t), departLane="best",
+            add(vehicle, route, typeID=vehicle_type, depart=str(t), departLane="best",
                 departPos=depart_pos, departSpeed="max")
             self._row[vehicle] = len(self.vehicles)
             self.vehicles.append((vehicle, route, t))
@@ -639,8 +659,15 @@ class SumoSession:
                              f"edges={quoteattr(' '.join(edges))}/>")
         for route, edges in prefix_routes(self.scenario).items():
             lines.append(f"  <route id={quoteattr(route)} edges={quoteattr(' '.join(edges))}/>")
+        kind = self.scenario.vehicle
+        typed = ""
+        if not kind.is_default:
+            attributes = " ".join(f'{sumo}="{getattr(kind, name):g}"'
+                                  for name, sumo, *_ in VEHICLE_KEYS.values())
+            lines.insert(1, f"  <vType id=\"{SCENARIO_VEHICLE_TYPE}\" {attributes}/>")
+            typed = f' type="{SCENARIO_VEHICLE_TYPE}"'
         for vehicle, route, depart in sorted(self.vehicles, key=lambda v: v[2]):  # stable
-            lines.append(f"  <vehicle id={quoteattr(vehicle)} route={quoteattr(route)} "
+            lines.append(f"  <vehicle id={quoteattr(vehicle)} route={quoteattr(route)}{typed} "
                          f"depart=\"{depart}\" departLane=\"best\" departSpeed=\"max\"/>")
         lines.append("</routes>")
         Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
