@@ -193,7 +193,9 @@ def test_a_study_swept_on_ray_gives_the_tables_of_the_local_backend(
     network = str(TINY)
     monkeypatch.setitem(study.MISMATCH, network, None)
     monkeypatch.setitem(study.BUDGETS, "sweep", _sweep_budget(network))
-    study.reproduce(network, "sweep", tmp_path / "local", workers=2)
+    local: list[tuple[int, int]] = []
+    study.reproduce(network, "sweep", tmp_path / "local", workers=2,
+                    progress=lambda done, total: local.append((done, total)))
     seen: list[tuple[int, int]] = []
     study.reproduce(network, "sweep", tmp_path / "ray", workers=2, backend=RAY,
                     progress=lambda done, total: seen.append((done, total)))
@@ -202,8 +204,11 @@ def test_a_study_swept_on_ray_gives_the_tables_of_the_local_backend(
                                       _table(tmp_path / "local", name), check_exact=True)
     runs = sorted((tmp_path / "ray").glob("beta-0.1/*/seed-0/finished.json"))
     assert len(runs) == 3
-    assert seen and seen[-1][1] == 2 + 2 + 4  # transrl, sac: 2 episodes; ppo: a rollout of 4
-    assert seen[-1][0] == seen[-1][1]
+    # training: transrl, sac 2 episodes, ppo a rollout of 4; evaluation: ue, pre-dso, dso and
+    # the 3 models x 2 episodes
+    assert seen and {total for _, total in seen} == {2 + 2 + 4 + 6 * 2}
+    assert seen[-1][0] == seen[-1][1] and [d for d, _ in seen] == sorted(d for d, _ in seen)
+    assert local[-1] == seen[-1] and [d for d, _ in local] == sorted(d for d, _ in local)
     stamps = [path.stat().st_mtime_ns for path in runs]
     study.reproduce(network, "sweep", tmp_path / "ray", workers=2, backend=RAY)
     assert [path.stat().st_mtime_ns for path in runs] == stamps  # nothing trained again

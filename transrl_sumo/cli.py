@@ -68,8 +68,10 @@ def _sweep_counter(label: str, unit: str):
     bar: list = []
 
     def update(done: int, total: int) -> None:
+        if bar and bar[0][2] != total:  # a new study (anaheim: one per incident)
+            bar.pop()[1]()
         if not bar:
-            bar.append(_counter(total, label, unit))
+            bar.append((*_counter(total, label, unit), total))
         bar[0][0](done)
 
     def close() -> None:
@@ -367,7 +369,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     from transrl_sumo.evaluation.evaluate import EvaluationConfig
     from transrl_sumo.reproduce import reproduce
 
-    update, close = _sweep_counter("training sweep", "ep")
+    update, close = _sweep_counter("study", "ep")
     try:
         report = reproduce(args.network, args.budget, args.out, **given(args, EvaluationConfig),
                            log=lambda message: print(message, file=sys.stderr, flush=True),

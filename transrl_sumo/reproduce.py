@@ -745,8 +745,9 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
     """Run the study; returns the path of ``report.md``.
 
     ``backend``: with Ray the training runs of the study are a sweep of Ray tasks
-    (:func:`train_on_ray`; ``progress(episodes done, episodes planned)`` over the sweep) and
-    the evaluations run on ``workers`` Ray actors; the tables are those of the local backend.
+    (:func:`train_on_ray`) and the evaluations run on ``workers`` Ray actors; the tables are
+    those of the local backend. ``progress(done, total)``: the study's training and
+    evaluation episodes (one count per study; anaheim has one per incident).
 
     Raises:
         UsageError: before any work (and before the output directory is created), for an
@@ -772,6 +773,29 @@ def reproduce(network: str, budget_name: str, out_dir: Path | str | None = None,
                                 steps, incident)
                for incident in INCIDENTS[network]}
     return incidents_report(network, budget, out, reports)
+
+
+@dataclass
+class _StudyCount:
+    """One count over a study's training and evaluation episodes, for ``report(done, total)``
+    (the command's progress bar): each part reports its own episodes on top of the parts
+    finished before it."""
+
+    report: Callable[[int, int], None] | None
+    total: int
+    done: int = 0
+
+    def part(self) -> Callable[[int], None] | None:
+        """The progress callback of the next part (None without a report)."""
+        if self.report is None:
+            return None
+        report, base, total = self.report, self.done, self.total
+        return lambda episodes: report(base + episodes, total)
+
+    def finish(self, episodes: int) -> None:
+        self.done += episodes
+        if self.report is not None:
+            self.report(self.done, self.total)
 
 
 @dataclass(frozen=True)
@@ -809,17 +833,25 @@ def _study(network: str, budget: Budget, out: Path, engine: _Engine,
                     f"({superseded[0]}{'; ...' if len(superseded) > 1 else ''}), moved to "
                     f"{kept.name}")
             finished_before[run.directory] = finished
+    evaluations = {beta: plan_evaluations(budget, network, out / f"beta-{beta:g}", runs,
+                                          incident) for beta, runs in planned.items()}
+    count = _StudyCount(engine.progress, sum(
+        target_episodes(run.config) for runs in planned.values() for run in runs) + sum(
+        len(e.policies) * budget.evaluation_episodes(network, beta)
+        for beta, planned_evaluations in evaluations.items() for e in planned_evaluations))
     swept: dict[Path, float] = {}
     if backend.uses_ray:
         todo = [run for runs in planned.values() for run in runs
                 if not finished_before[run.directory]]
         say(f"[{tag}] training {len(todo)} runs as Ray tasks")
         started = time.perf_counter()
-        swept = train_on_ray(network, todo, backend, engine.progress)
+        report = count.part()
+        swept = train_on_ray(network, todo, backend,
+                             None if report is None else lambda done, _: report(done))
+        count.finish(sum(target_episodes(run.config) for run in todo))
         if todo:
             timings["training sweep on Ray (wall)"] = time.perf_counter() - started
     for beta, runs in planned.items():
-        beta_dir = out / f"beta-{beta:g}"
         all_runs += runs
         for run in runs:
             name = _run_name(run, beta)
@@ -828,23 +860,29 @@ def _study(network: str, budget: Budget, out: Path, engine: _Engine,
                 + (": finished earlier, skipped" if finished else
                    ": trained on Ray" if run.directory in swept else ""))
             started = time.perf_counter()
-            episodes = train(network, run.config, run.directory, resume=True, backend=backend)
+            episodes = train(network, run.config, run.directory, resume=True,
+                             progress=None if run.directory in swept else count.part(),
+                             backend=backend)
+            if run.directory not in swept:
+                count.finish(target_episodes(run.config))
             seconds = (float("nan") if finished else
                        swept.get(run.directory, time.perf_counter() - started))
             timings[f"train {name}" + (OVERLAPPING if run.directory in swept else "")] = seconds
             curves.setdefault(_curve_name(run, beta), []).append(episodes)
             train_rows.append(training_row(run, beta, episodes, seconds, steps))
             train_episodes.append(tag_training_episodes(run, beta, episodes))
-        for evaluation in plan_evaluations(budget, network, beta_dir, runs, incident):
-            count = budget.evaluation_episodes(network, beta)
+        for evaluation in evaluations[beta]:
+            episodes_each = budget.evaluation_episodes(network, beta)
             where = "" if evaluation.draw is None else f" draw={evaluation.draw}"
             say(f"[{tag} beta={beta:g}{where}] evaluating {len(evaluation.policies)} "
-                f"policies x {count} episodes")
-            config = EvaluationConfig(policies=evaluation.policies, episodes=count, beta=beta,
-                                      workers=workers, context=evaluation.context,
+                f"policies x {episodes_each} episodes")
+            config = EvaluationConfig(policies=evaluation.policies, episodes=episodes_each,
+                                      beta=beta, workers=workers, context=evaluation.context,
                                       incidents=evaluation.incidents)
             started = time.perf_counter()
-            rows = evaluate(network, config, evaluation.directory, backend=backend)
+            rows = evaluate(network, config, evaluation.directory, progress=count.part(),
+                            backend=backend)
+            count.finish(len(evaluation.policies) * episodes_each)
             timings[f"evaluate beta={beta:g}{where}"] = time.perf_counter() - started
             all_episodes.append(tag_episodes(rows, evaluation, beta,
                                              MISMATCH[network] is not None))
