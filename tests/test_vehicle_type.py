@@ -103,3 +103,29 @@ def test_a_bad_vehicle_table_is_one_line(make_scenario, line: str, message: str)
     with pytest.raises(ScenarioError, match="scenario.toml") as failure:
         load_scenario(directory)
     assert message in str(failure.value) and "\n" not in str(failure.value)
+
+
+@pytest.mark.parametrize("table, length, gap", [("", 5.0, 2.5), (SHORT_CAR, 4.3, 1.5)],
+                         ids=["default car", "short car"])
+def test_sumos_standing_queue_has_the_ctms_jam_spacing(make_scenario, table: str,
+                                                       length: float, gap: float) -> None:
+    """The CTM's default jam density is one vehicle per length + min_gap and lane: in SUMO a
+    queue behind a crawling exit (``out`` at 0.05 m/s) stands with those gaps, to 5 %."""
+    scenario = load_scenario(make_scenario(tiny_toml() + table))
+    env = RoutingEnv(scenario, EnvConfig(beta=0.0))
+    env.reset(seed=0, options={"demand": "mean"})
+    sim = env.session._require()
+    sim.edge.setMaxSpeed("out", 0.05)
+    for _ in range(3):
+        env.step(np.array([1.0], dtype=np.float32))
+    standing = sorted(((sim.vehicle.getLanePosition(v), sim.vehicle.getSpeed(v))
+                       for v in sim.lane.getLastStepVehicleIDs("a_0")), reverse=True)
+    env.close()
+    pairs = zip(standing, standing[1:], strict=False)
+    gaps = [ahead - behind - length for (ahead, s0), (behind, s1) in pairs
+            if s0 < 0.1 and s1 < 0.1]
+    assert len(gaps) >= 30
+    assert gap <= float(np.mean(gaps)) <= 1.05 * gap + 0.05
+    fd = link_fundamental_diagram(scenario, "b1")  # a link without its own jam density
+    spacing = 1000.0 / (133.3 if table == "" else scenario.vehicle.jam_density)
+    assert fd.jam_density == pytest.approx(scenario.network.edges["b1"].lanes / spacing)
