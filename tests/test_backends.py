@@ -240,7 +240,7 @@ def test_an_evaluation_on_ray_actors_survives_a_killed_actor(
 
     def kill_once(done: int) -> None:
         if done == 1 and not killed:
-            victim = _ray_processes("PoolActor")[0]
+            victim = _ray_processes("Actor")[0]
             os.kill(victim, signal.SIGKILL)
             killed.append(victim)
 

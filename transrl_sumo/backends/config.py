@@ -122,11 +122,6 @@ def _reachable(address: str) -> None:
                          "there with `ray start --head` first") from None
 
 
-def cluster_cpus(backend: Backend) -> int:
-    """CPUs of the backend's Ray cluster (at least 1)."""
-    return max(1, int(connect(backend).cluster_resources().get("CPU", 1)))
-
-
 def own_error(exc: BaseException) -> BaseException:
     """The package's one-line error inside a Ray task error (``exc.cause``), else ``exc``:
     raised as itself, a user error keeps its one line instead of Ray's remote traceback."""

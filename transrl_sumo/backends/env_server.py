@@ -31,6 +31,11 @@ class EnvServer:
         ``set_attr``, ``is_wrapped`` or ``close``."""
         return getattr(self, f"_{method}")(*args)
 
+    def run(self, request: tuple[str, tuple]) -> Any:
+        """:meth:`call` of a ``(method, args)`` request (a Ray actor's body,
+        :class:`~transrl_sumo.backends.actor.Actor`)."""
+        return self.call(*request)
+
     def _spaces(self) -> tuple[gym.Space, gym.Space]:
         return self.env.observation_space, self.env.action_space
 

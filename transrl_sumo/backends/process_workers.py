@@ -123,6 +123,3 @@ class ProcessVecEnv(ReplayingVecEnv):
                  max_restarts: int = 3) -> None:
         super().__init__(lambda index, first: ProcessWorker(make_env, index, first), n_envs,
                          first_round, max_restarts)
-
-    def worker_pids(self) -> list[int]:
-        return [worker.pid() for worker in self._workers]  # type: ignore[attr-defined]

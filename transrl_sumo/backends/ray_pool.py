@@ -17,6 +17,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from transrl_sumo.backends.actor import Actor
 from transrl_sumo.backends.config import Backend, connect, own_error
 from transrl_sumo.errors import SimulationError
 
@@ -26,23 +27,6 @@ log = logging.getLogger(__name__)
 POLL_S = 1.0
 #: Times Ray runs a sweep task again after its node or process died.
 TASK_RETRIES = 3
-
-
-class PoolActor:
-    """An actor of :func:`run_on_actors`: ``factory(*args)`` built once, then ``run(task)``."""
-
-    def __init__(self, factory: Callable[..., Any], args: tuple) -> None:
-        self.body: Any = None
-        self.failure: BaseException | None = None
-        try:
-            self.body = factory(*args)
-        except Exception as exc:  # noqa: BLE001 - raised by run, as itself (a failed
-            self.failure = exc    # constructor would read as a dead actor)
-
-    def run(self, task: Any) -> Any:
-        if self.failure is not None:
-            raise self.failure
-        return self.body.run(task)
 
 
 def run_on_actors(backend: Backend, factory: Callable[..., Any], args: tuple,
@@ -58,10 +42,10 @@ def run_on_actors(backend: Backend, factory: Callable[..., Any], args: tuple,
     if not tasks:
         return
     ray = connect(backend)
-    actor_class = ray.remote(max_restarts=0)(PoolActor)
+    actor_class = ray.remote(max_restarts=0)(Actor)
 
     def start() -> Any:
-        return actor_class.options(num_cpus=cpus).remote(factory, args)
+        return actor_class.options(num_cpus=cpus).remote(factory, *args)
 
     actors = [start() for _ in range(min(workers, len(tasks)))]
     queue = deque(enumerate(tasks))
@@ -113,8 +97,7 @@ class _Progress:
         return sum(self.done.values())
 
 
-def _sweep_task(function: Callable[..., Any], key: int, counter: Any,
-                   *args: Any) -> Any:
+def _sweep_task(function: Callable[..., Any], key: int, counter: Any, *args: Any) -> Any:
     """Run ``function(*args, progress=...)`` reporting its episodes to ``counter``."""
     return function(*args, progress=lambda done: counter.report.remote(key, done))
 

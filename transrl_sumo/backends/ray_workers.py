@@ -2,17 +2,17 @@
 libsumo simulation) per actor process.
 
 An env actor declares :data:`ENV_ACTOR_CPUS` CPUs, so that a training run (its learner task
-:data:`~transrl_sumo.backends.sweep.RUN_TASK_CPUS` plus two env actors) fits in one CPU of a
+:data:`~transrl_sumo.reproduce.RUN_TASK_CPUS` plus two env actors) fits in one CPU of a
 sweep's budget and two runs fit a 2-core machine. Ray restarts no actor itself
 (``max_restarts=0``): the vector env replaces a dead one and replays its episode.
 """
 
 from __future__ import annotations
 
-import os
 import signal
 from typing import Any
 
+from transrl_sumo.backends.actor import Actor
 from transrl_sumo.backends.config import Backend, connect, own_error
 from transrl_sumo.backends.env_server import EnvFactory, EnvServer
 from transrl_sumo.backends.replay_vec_env import ReplayingVecEnv, WorkerDied
@@ -21,29 +21,12 @@ from transrl_sumo.backends.replay_vec_env import ReplayingVecEnv, WorkerDied
 ENV_ACTOR_CPUS = 0.25
 
 
-class EnvActor:
-    """The body of an env actor: ``make_env(index, first_round)`` behind :class:`EnvServer`."""
-
-    def __init__(self, make_env: EnvFactory, index: int, first_round: int) -> None:
-        # Ctrl-C reaches the whole process group: the learner decides when to stop (it writes
-        # a checkpoint first), so the SUMO workers must outlive the SIGINT.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        self.server: EnvServer | None = None
-        self.failure: BaseException | None = None
-        try:
-            self.server = EnvServer(make_env(index, first_round))
-        except Exception as exc:  # noqa: BLE001 - raised by the first call, as itself
-            self.failure = exc  # (a failed actor constructor would read as a dead actor)
-
-    def call(self, method: str, args: tuple) -> Any:
-        if self.server is None:
-            if method == "close":
-                return None
-            raise self.failure  # type: ignore[misc]
-        return self.server.call(method, args)
-
-    def pid(self) -> int:
-        return os.getpid()
+def env_server(make_env: EnvFactory, index: int, first_round: int) -> EnvServer:
+    """An env actor's body: ``make_env(index, first_round)`` behind :class:`EnvServer`."""
+    # Ctrl-C reaches the whole process group: the learner decides when to stop (it writes a
+    # checkpoint first), so the SUMO workers must outlive the SIGINT.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return EnvServer(make_env(index, first_round))
 
 
 class _RayPending:
@@ -66,7 +49,7 @@ class RayWorker:
         self.ray, self.actor = ray, actor
 
     def submit(self, method: str, *args: Any) -> _RayPending:
-        return _RayPending(self.ray, self.actor.call.remote(method, args))
+        return _RayPending(self.ray, self.actor.run.remote((method, args)))
 
     def pid(self) -> int:
         """The actor's process id (tests kill it)."""
@@ -74,8 +57,8 @@ class RayWorker:
 
     def stop(self) -> None:
         try:
-            self.ray.get(self.actor.call.remote("close", ()), timeout=30)
-        except Exception:  # noqa: BLE001 - dead, or stuck: killed below either way
+            self.ray.get(self.actor.run.remote(("close", ())), timeout=30)
+        except Exception:  # noqa: BLE001 - dead, stuck or never built: killed below anyway
             pass
         self.ray.kill(self.actor, no_restart=True)
 
@@ -87,15 +70,12 @@ class RayVecEnv(ReplayingVecEnv):
                  first_round: int = 0, max_restarts: int = 3,
                  cpus_per_env: float = ENV_ACTOR_CPUS) -> None:
         ray = connect(backend)
-        actor_class = ray.remote(max_restarts=0, max_concurrency=1)(EnvActor)
+        actor_class = ray.remote(max_restarts=0)(Actor)
         factory = ray.put(make_env)
 
         def start(index: int, first_round: int) -> RayWorker:
-            actor = actor_class.options(num_cpus=cpus_per_env).remote(factory, index,
-                                                                      first_round)
+            actor = actor_class.options(num_cpus=cpus_per_env).remote(
+                env_server, factory, index, first_round)
             return RayWorker(ray, actor)
 
         super().__init__(start, n_envs, first_round, max_restarts)
-
-    def worker_pids(self) -> list[int]:
-        return [worker.pid() for worker in self._workers]  # type: ignore[attr-defined]

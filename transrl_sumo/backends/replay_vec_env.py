@@ -50,6 +50,9 @@ class Worker(Protocol):
     def stop(self) -> None:
         """Close the env if the worker still lives, then end the worker."""
 
+    def pid(self) -> int:
+        """The worker's process id."""
+
 
 #: (worker index, first round) -> a started worker whose env begins the seed schedule there.
 WorkerStarter = Callable[[int, int], Worker]
@@ -199,6 +202,10 @@ class ReplayingVecEnv(VecEnv):
     def _stop_workers(self) -> None:
         for worker in self._workers:
             worker.stop()
+
+    def worker_pids(self) -> list[int]:
+        """Process ids of the workers (tests kill them)."""
+        return [worker.pid() for worker in self._workers]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [None] * self.num_envs

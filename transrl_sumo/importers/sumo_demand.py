@@ -367,8 +367,7 @@ def _flow_timing(reader: _RouteFile, name: str, attrs: dict[str, str], line: int
 
 
 #: vType attribute -> ``[vehicle]`` key of scenario.toml.
-VTYPE_KEYS = {"length": "length", "minGap": "min_gap", "accel": "accel", "decel": "decel",
-              "sigma": "sigma", "tau": "tau", "maxSpeed": "max_speed"}
+VTYPE_KEYS = {attribute: key for key, (attribute, *_) in VEHICLE_KEYS.items()}
 
 
 def dominant_vehicle_type(releases: tuple[Release, ...], vtypes: dict[str, dict[str, str]]
@@ -400,7 +399,7 @@ def dominant_vehicle_type(releases: tuple[Release, ...], vtypes: dict[str, dict[
     for attribute, key in VTYPE_KEYS.items():
         if attribute not in definition:
             continue
-        _, _, low, high, _ = VEHICLE_KEYS[key]
+        _, low, high, _ = VEHICLE_KEYS[key]
         try:
             value = float(definition[attribute])
         except ValueError:

@@ -331,9 +331,9 @@ def _read_vehicle(reader: _Reader) -> VehicleType:
     """``[vehicle]``: the car SUMO inserts (SUMO's default car where a key is absent)."""
     default = VehicleType()
     values = {}
-    for key, (name, _, low, high, unit) in VEHICLE_KEYS.items():
-        values[name] = reader.number(key, getattr(default, name))
-        _check_range(reader, f"vehicle.{key}", values[name], low, high, unit)
+    for key, (_, low, high, unit) in VEHICLE_KEYS.items():
+        values[key] = reader.number(key, getattr(default, key))
+        _check_range(reader, f"vehicle.{key}", values[key], low, high, unit)
     return VehicleType(**values)
 
 

@@ -279,15 +279,16 @@ class VehicleType:
         return 1000.0 / (self.length + self.min_gap)
 
 
-#: scenario.toml ``[vehicle]`` key -> (VehicleType field, SUMO attribute, lowest, highest, unit).
-VEHICLE_KEYS: dict[str, tuple[str, str, float, float, str]] = {
-    "length": ("length", "length", 0.5, 50.0, " m"),
-    "min_gap": ("min_gap", "minGap", 0.0, 20.0, " m"),
-    "accel": ("accel", "accel", 0.1, 20.0, " m/s^2"),
-    "decel": ("decel", "decel", 0.1, 20.0, " m/s^2"),
-    "sigma": ("sigma", "sigma", 0.0, 1.0, ""),
-    "tau": ("tau", "tau", 0.05, 10.0, " s"),
-    "max_speed": ("max_speed", "maxSpeed", 1.0, 150.0, " m/s"),
+#: scenario.toml ``[vehicle]`` key (= the VehicleType field) -> (SUMO's vType attribute,
+#: lowest, highest, unit).
+VEHICLE_KEYS: dict[str, tuple[str, float, float, str]] = {
+    "length": ("length", 0.5, 50.0, " m"),
+    "min_gap": ("minGap", 0.0, 20.0, " m"),
+    "accel": ("accel", 0.1, 20.0, " m/s^2"),
+    "decel": ("decel", 0.1, 20.0, " m/s^2"),
+    "sigma": ("sigma", 0.0, 1.0, ""),
+    "tau": ("tau", 0.05, 10.0, " s"),
+    "max_speed": ("maxSpeed", 1.0, 150.0, " m/s"),
 }
 
 

@@ -663,7 +663,7 @@ class SumoSession:
         typed = ""
         if not kind.is_default:
             attributes = " ".join(f'{sumo}="{getattr(kind, name):g}"'
-                                  for name, sumo, *_ in VEHICLE_KEYS.values())
+                                  for name, (sumo, *_) in VEHICLE_KEYS.items())
             lines.insert(1, f"  <vType id=\"{SCENARIO_VEHICLE_TYPE}\" {attributes}/>")
             typed = f' type="{SCENARIO_VEHICLE_TYPE}"'
         for vehicle, route, depart in sorted(self.vehicles, key=lambda v: v[2]):  # stable
